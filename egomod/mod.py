@@ -1,0 +1,713 @@
+"""Maps of Dynamics (MoDs): per-cell orientation histograms and what the paper derives from them.
+
+The formulas are the paper's (§III-B) with the conventions of DESIGN.md §3-4. For a cell ``c``
+with orientation histogram ``h_c(b)``, ``b = 0 … B-1``:
+
+* flow ``f_c = Σ_b h_c(b)`` (a count of detections, or a sum of weights);
+* dominant direction ``d_c = 2π/B · argmax_b h_c(b)``, stored as ``(cos d_c, sin d_c)``; on a
+  tie the **lowest** bin wins (``numpy.argmax`` order);
+* entropy ``e_c = −Σ_b p_b log(p_b + ε)`` with ``p_b = h_c(b) / f_c``, natural log,
+  ``ε = 1e-12``, clipped to ``[0, log B]`` (the ε can push a one-bin cell a hair below 0).
+
+Bin ``b`` is centred on ``b·2π/B`` and covers the half-open interval
+``[b·2π/B − π/B, b·2π/B + π/B)``: an angle exactly on a boundary belongs to the *upper* bin,
+and ``α = −π`` and ``α = π`` fall in the same bin.
+
+A cell with ``f_c = 0`` is *unobserved*: ``valid`` is False there, its entropy is 0 and its
+direction is ``(0, 0)`` (no direction), never "zero entropy" in the sense of a perfectly
+coherent flow. Metrics and planners must use ``valid``.
+
+A MoD either carries its histograms (built from detections) or only the three derived maps
+(a network's prediction): :attr:`MapOfDynamics.histograms` is ``None`` in the second case.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egomod.errors import InvalidArgumentError, ModFormatError, TrajectoryFormatError
+from egomod.grid import GridSpec
+from egomod.io import atomic_write, git_sha
+
+DEFAULT_BINS = 8
+"""Number of direction bins B (paper Table III)."""
+
+ENTROPY_EPS = 1e-12
+"""The ε inside the entropy's logarithm."""
+
+DEFAULT_MIN_DISPLACEMENT = 0.02
+"""Default for :meth:`MapOfDynamics.from_trajectories` [m]: consecutive samples of one track
+that move less than 2 cm give no direction (standing people jitter by about that much)."""
+
+FILE_FORMAT = "egomod.mod"
+FILE_VERSION = 1
+
+_ARRAYS = ("flow", "direction", "entropy", "valid")
+
+
+# ---------------------------------------------------------------------- helpers
+def direction_bins(alpha, bins: int = DEFAULT_BINS) -> np.ndarray:
+    """Bin index (int64) of each direction ``alpha`` [rad], as described in the module doc.
+
+    Vectorised; ``alpha`` may be any real angle (it is wrapped). Non-finite angles raise.
+    """
+    bins = _check_bins(bins)
+    a = np.asarray(alpha, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise InvalidArgumentError("direction_bins got non-finite angles (NaN or inf)")
+    # floor(α·B/2π + ½) puts the boundary between bins b and b+1 at (b + ½)·2π/B, belonging
+    # to b+1; the final modulo folds the top half of the last bin (α → 2π⁻) onto bin 0.
+    return np.floor(np.mod(a, 2 * np.pi) * (bins / (2 * np.pi)) + 0.5).astype(np.int64) % bins
+
+
+def bin_centers(bins: int = DEFAULT_BINS) -> np.ndarray:
+    """Centre angle [rad] of every bin, ``b·2π/B`` for ``b = 0 … B-1``; shape ``(B,)``."""
+    return np.arange(_check_bins(bins)) * (2 * np.pi / bins)
+
+
+def _check_bins(bins) -> int:
+    if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 2:
+        raise InvalidArgumentError(f"bins must be an integer >= 2, got {bins!r}")
+    return int(bins)
+
+
+def _derive(histograms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """flow, direction, entropy, valid from histograms ``(rows, cols, B)``."""
+    bins = histograms.shape[-1]
+    flow = histograms.sum(axis=-1)
+    valid = flow > 0
+    dom = np.argmax(histograms, axis=-1)  # ties → lowest bin (argmax returns the first)
+    ang = dom * (2 * np.pi / bins)
+    direction = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    direction[~valid] = 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = histograms / np.where(valid, flow, 1.0)[..., None]
+    entropy = -(p * np.log(p + ENTROPY_EPS)).sum(axis=-1)
+    entropy = np.clip(entropy, 0.0, math.log(bins))
+    entropy[~valid] = 0.0
+    return flow, direction, entropy, valid
+
+
+def _overlap_matrix(src0: float, src_r: float, n_src: int, dst0: float, dst_r: float, n_dst: int):
+    """``W[k, l]`` = fraction of source cell ``l`` (1-D) that lies in target cell ``k``."""
+    s_lo = src0 + np.arange(n_src) * src_r
+    d_lo = dst0 + np.arange(n_dst) * dst_r
+    lo = np.maximum(d_lo[:, None], s_lo[None, :])
+    hi = np.minimum(d_lo[:, None] + dst_r, s_lo[None, :] + src_r)
+    return np.clip(hi - lo, 0.0, None) / src_r
+
+
+# ---------------------------------------------------------------------- the class
+@dataclass(frozen=True, eq=False)
+class MapOfDynamics:
+    """A Map of Dynamics on a :class:`~egomod.grid.GridSpec`.
+
+    Build one with :meth:`from_detections`, :meth:`from_trajectories`,
+    :meth:`from_histograms`, :meth:`from_maps` (derived maps only, e.g. a prediction) or
+    :meth:`load`. Instances are immutable; every array is read-only.
+
+    Attributes
+    ----------
+    grid : GridSpec
+        The grid; every map below is ``(rows, cols[, …])`` in its convention.
+    bins : int
+        Number of direction bins B.
+    histograms : ndarray of float64, shape (rows, cols, B), or None
+        Orientation counts (or summed weights). ``None`` for a MoD given by its maps only.
+    flow : ndarray of float64, shape (rows, cols)
+        ``Σ_b h(b)`` [detections per cell over the time window], ≥ 0.
+    direction : ndarray of float64, shape (rows, cols, 2)
+        ``(cos, sin)`` of the dominant direction; ``(0, 0)`` where not ``valid``.
+    entropy : ndarray of float64, shape (rows, cols)
+        Directional entropy [nats], in ``[0, log B]``; 0 where not ``valid``.
+    valid : ndarray of bool, shape (rows, cols)
+        Cells with observed motion (``flow > 0``).
+    metadata : dict
+        JSON-able provenance. Standard keys: ``source`` (str), ``horizon_s`` (float or None),
+        ``time_window`` ([t0, t1] in seconds or None), ``n_detections`` (kept),
+        ``n_dropped_offgrid``, ``n_dropped_nonfinite``, ``n_dropped_static``.
+    """
+
+    grid: GridSpec
+    bins: int
+    flow: np.ndarray
+    direction: np.ndarray
+    entropy: np.ndarray
+    valid: np.ndarray
+    histograms: np.ndarray | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.grid, GridSpec):
+            raise InvalidArgumentError(f"grid must be a GridSpec, got {type(self.grid).__name__}")
+        bins = _check_bins(self.bins)
+        shape = self.grid.shape
+        specs = {
+            "flow": (shape, np.float64),
+            "direction": ((*shape, 2), np.float64),
+            "entropy": (shape, np.float64),
+            "valid": (shape, np.bool_),
+        }
+        if self.histograms is not None:
+            specs["histograms"] = ((*shape, bins), np.float64)
+        for name, (want, dtype) in specs.items():
+            arr = np.asarray(getattr(self, name))
+            if arr.shape != want:
+                raise InvalidArgumentError(
+                    f"MoD {name} must have shape {want} for grid {shape} and {bins} bins, "
+                    f"got {arr.shape}"
+                )
+            if dtype is np.bool_:
+                if arr.dtype != np.bool_:
+                    raise InvalidArgumentError(f"MoD {name} must be boolean, got {arr.dtype}")
+            else:
+                arr = arr.astype(np.float64, copy=True)
+                if not np.all(np.isfinite(arr)):
+                    raise InvalidArgumentError(f"MoD {name} contains NaN or inf")
+            if name in ("flow", "histograms") and np.any(arr < 0):
+                raise InvalidArgumentError(f"MoD {name} must be >= 0, min is {arr.min()}")
+            arr = np.array(arr, copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "bins", bins)
+        object.__setattr__(self, "metadata", json.loads(json.dumps(dict(self.metadata))))
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_histograms(
+        cls, histograms, *, grid: GridSpec, metadata: Mapping[str, Any] | None = None
+    ) -> MapOfDynamics:
+        """A MoD from orientation histograms ``(rows, cols, B)`` (counts or weights ≥ 0)."""
+        h = np.asarray(histograms, dtype=np.float64)
+        if h.ndim != 3:
+            raise InvalidArgumentError(
+                f"histograms must have shape (rows, cols, bins), got {h.shape}"
+            )
+        _check_bins(h.shape[-1])
+        if h.shape[:2] != grid.shape:
+            raise InvalidArgumentError(
+                f"histograms of shape {h.shape} do not fit grid shape {grid.shape}"
+            )
+        if not np.all(np.isfinite(h)):
+            raise InvalidArgumentError("histograms contain NaN or inf")
+        if np.any(h < 0):
+            raise InvalidArgumentError(f"histograms must be >= 0, min is {h.min()}")
+        flow, direction, entropy, valid = _derive(h)
+        return cls(
+            grid=grid,
+            bins=h.shape[-1],
+            flow=flow,
+            direction=direction,
+            entropy=entropy,
+            valid=valid,
+            histograms=h,
+            metadata=dict(metadata or {}),
+        )
+
+    @classmethod
+    def from_maps(
+        cls,
+        *,
+        grid: GridSpec,
+        flow,
+        direction,
+        entropy,
+        valid=None,
+        bins: int = DEFAULT_BINS,
+        metadata: Mapping[str, Any] | None = None,
+    ) -> MapOfDynamics:
+        """A MoD from its derived maps only (no histograms), e.g. a network's prediction.
+
+        ``direction`` ``(rows, cols, 2)`` is re-normalised to unit length where it is not
+        zero; ``valid`` defaults to ``flow > 0``; ``entropy`` is clipped to ``[0, log B]``.
+        """
+        bins = _check_bins(bins)
+        flow = np.asarray(flow, dtype=np.float64)
+        direction = np.asarray(direction, dtype=np.float64)
+        entropy = np.asarray(entropy, dtype=np.float64)
+        for name, arr in (("flow", flow), ("direction", direction), ("entropy", entropy)):
+            if not np.all(np.isfinite(arr)):
+                raise InvalidArgumentError(f"MoD {name} contains NaN or inf")
+        if direction.shape != (*grid.shape, 2):
+            raise InvalidArgumentError(
+                f"MoD direction must have shape {(*grid.shape, 2)}, got {direction.shape}"
+            )
+        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+        direction = np.where(norm > 0, direction / np.where(norm > 0, norm, 1.0), 0.0)
+        if valid is None:
+            valid = flow > 0
+        return cls(
+            grid=grid,
+            bins=bins,
+            flow=np.clip(flow, 0.0, None),
+            direction=direction,
+            entropy=np.clip(entropy, 0.0, math.log(bins)),
+            valid=np.asarray(valid, dtype=bool),
+            histograms=None,
+            metadata=dict(metadata or {}),
+        )
+
+    @classmethod
+    def from_detections(
+        cls,
+        x,
+        y,
+        alpha,
+        *,
+        grid: GridSpec,
+        bins: int = DEFAULT_BINS,
+        weights=None,
+        metadata: Mapping[str, Any] | None = None,
+    ) -> MapOfDynamics:
+        """Accumulate detections ``(x, y, α)`` into orientation histograms.
+
+        Fully vectorised (one ``numpy.bincount``). Detections with a non-finite x, y, α or
+        weight are dropped and counted in ``metadata["n_dropped_nonfinite"]``; detections off
+        the grid are dropped and counted in ``metadata["n_dropped_offgrid"]``.
+
+        Parameters
+        ----------
+        x, y : array_like, shape (N,)
+            Positions in the world frame [m].
+        alpha : array_like, shape (N,)
+            Motion directions [rad], counter-clockwise from +x (any real value; wrapped).
+        grid : GridSpec
+        bins : int, default 8
+            Number of direction bins B (≥ 2).
+        weights : array_like, shape (N,), optional
+            Non-negative weight per detection (default 1: histograms are counts).
+        metadata : mapping, optional
+            Extra provenance merged into the result's metadata (``source`` defaults to
+            ``"detections"``).
+        """
+        bins = _check_bins(bins)
+        x = np.asarray(x, dtype=np.float64).ravel()
+        y = np.asarray(y, dtype=np.float64).ravel()
+        a = np.asarray(alpha, dtype=np.float64).ravel()
+        if not (x.shape == y.shape == a.shape):
+            raise InvalidArgumentError(
+                f"x, y and alpha must have the same length, got {x.size}, {y.size}, {a.size}"
+            )
+        finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(a)
+        w = None
+        if weights is not None:
+            w = np.asarray(weights, dtype=np.float64).ravel()
+            if w.shape != x.shape:
+                raise InvalidArgumentError(
+                    f"weights must have the same length as x ({x.size}), got {w.size}"
+                )
+            if np.any(w[np.isfinite(w)] < 0):
+                raise InvalidArgumentError("weights must be >= 0")
+            finite &= np.isfinite(w)
+        n_nonfinite = int(x.size - np.count_nonzero(finite))
+        inside = finite & grid.contains(np.where(finite, x, 0.0), np.where(finite, y, 0.0))
+        # contains() was fed zeros for the non-finite rows; `finite &` masks them out again.
+        n_offgrid = int(np.count_nonzero(finite) - np.count_nonzero(inside))
+        if n_nonfinite or n_offgrid:
+            x, y, a = x[inside], y[inside], a[inside]
+            if w is not None:
+                w = w[inside]
+        i, j = grid.world_to_cell(x, y)
+        b = direction_bins(a, bins)
+        flat = (i * grid.cols + j) * bins + b
+        h = np.bincount(flat, weights=w, minlength=grid.size * bins).astype(np.float64)
+        meta = {
+            "source": "detections",
+            "horizon_s": None,
+            "time_window": None,
+            "n_detections": int(x.size),
+            "n_dropped_offgrid": n_offgrid,
+            "n_dropped_nonfinite": n_nonfinite,
+        }
+        meta.update(dict(metadata or {}))
+        return cls.from_histograms(h.reshape(grid.rows, grid.cols, bins), grid=grid, metadata=meta)
+
+    @classmethod
+    def from_trajectories(
+        cls,
+        tracks,
+        *,
+        grid: GridSpec,
+        bins: int = DEFAULT_BINS,
+        min_displacement: float = DEFAULT_MIN_DISPLACEMENT,
+        metadata: Mapping[str, Any] | None = None,
+    ) -> MapOfDynamics:
+        """A MoD from tracked trajectories (e.g. ETH/UCY, or a simulator's ground truth).
+
+        Each consecutive pair of samples of one id (ordered by time) gives one detection at
+        the *later* position with ``α = atan2(Δy, Δx)`` (the paper's centroid displacement).
+        Pairs that move less than ``min_displacement`` metres have no defined direction and
+        are dropped (``metadata["n_dropped_static"]``); a track's first sample gives none.
+
+        Parameters
+        ----------
+        tracks : array_like, shape (N, ≥4)
+            Rows ``(t [s], id, x [m], y [m], …)``; extra columns are ignored.
+        grid : GridSpec
+        bins : int, default 8
+        min_displacement : float, default 0.02
+            Minimum step length [m] for a pair to count, ≥ 0.
+        """
+        tr = np.asarray(tracks, dtype=np.float64)
+        if tr.ndim != 2 or tr.shape[1] < 4:
+            raise InvalidArgumentError(
+                f"tracks must be an (N, 4) array of (t, id, x, y) rows, got shape {tr.shape}"
+            )
+        if not (math.isfinite(min_displacement) and min_displacement >= 0):
+            raise InvalidArgumentError(
+                f"min_displacement must be finite and >= 0 m, got {min_displacement!r}"
+            )
+        if not np.all(np.isfinite(tr[:, :2])):
+            raise InvalidArgumentError("tracks have non-finite time or id values")
+        order = np.lexsort((tr[:, 0], tr[:, 1]))  # by id, then time
+        t, ids, x, y = (tr[order, k] for k in range(4))
+        same = ids[1:] == ids[:-1]
+        dx = x[1:] - x[:-1]
+        dy = y[1:] - y[:-1]
+        with np.errstate(invalid="ignore"):
+            step = np.hypot(dx, dy)
+            moving = step >= min_displacement
+        nonfinite_pair = same & ~np.isfinite(step)
+        keep = same & moving & ~nonfinite_pair
+        n_static = int(np.count_nonzero(same & np.isfinite(step) & ~moving))
+        alpha = np.arctan2(dy[keep], dx[keep])
+        meta = {
+            "source": "trajectories",
+            "time_window": [float(t.min()), float(t.max())] if t.size else None,
+            "n_dropped_static": n_static,
+            "min_displacement_m": float(min_displacement),
+        }
+        meta.update(dict(metadata or {}))
+        mod = cls.from_detections(
+            x[1:][keep], y[1:][keep], alpha, grid=grid, bins=bins, metadata=meta
+        )
+        if np.any(nonfinite_pair):
+            mod.metadata["n_dropped_nonfinite"] += int(np.count_nonzero(nonfinite_pair))
+        return mod
+
+    # ------------------------------------------------------------------ operations
+    @property
+    def has_histograms(self) -> bool:
+        """Whether the MoD carries its orientation histograms."""
+        return self.histograms is not None
+
+    @property
+    def max_entropy(self) -> float:
+        """``log B`` [nats], the largest possible entropy."""
+        return math.log(self.bins)
+
+    def __add__(self, other: MapOfDynamics) -> MapOfDynamics:
+        """Sum of two histogram MoDs on one grid with one bin count (counts add up)."""
+        if not isinstance(other, MapOfDynamics):
+            return NotImplemented
+        self.grid.require_same(other.grid, "MoD grids")
+        if self.bins != other.bins:
+            raise InvalidArgumentError(f"cannot add MoDs with {self.bins} and {other.bins} bins")
+        if self.histograms is None or other.histograms is None:
+            raise InvalidArgumentError("only MoDs that carry histograms can be added")
+        meta: dict[str, Any] = {"source": "sum"}
+        for key in ("n_detections", "n_dropped_offgrid", "n_dropped_nonfinite", "n_dropped_static"):
+            if key in self.metadata or key in other.metadata:
+                meta[key] = int(self.metadata.get(key) or 0) + int(other.metadata.get(key) or 0)
+        windows = [m.metadata.get("time_window") for m in (self, other)]
+        if all(windows):
+            meta["time_window"] = [min(w[0] for w in windows), max(w[1] for w in windows)]
+        meta["parts"] = [self.metadata, other.metadata]
+        return MapOfDynamics.from_histograms(
+            self.histograms + other.histograms, grid=self.grid, metadata=meta
+        )
+
+    def masked(self, mask) -> MapOfDynamics:
+        """The MoD restricted to the cells where ``mask`` (bool, ``(rows, cols)``) is True.
+
+        Cells outside become unobserved (flow 0, not valid). Used for field-of-view crops.
+        """
+        mask = np.asarray(mask)
+        if mask.shape != self.grid.shape or mask.dtype != np.bool_:
+            raise InvalidArgumentError(
+                f"mask must be a boolean array of shape {self.grid.shape}, "
+                f"got {mask.dtype} {mask.shape}"
+            )
+        meta = {**self.metadata, "masked": True}
+        if self.histograms is not None:
+            return MapOfDynamics.from_histograms(
+                np.where(mask[..., None], self.histograms, 0.0), grid=self.grid, metadata=meta
+            )
+        return MapOfDynamics(
+            grid=self.grid,
+            bins=self.bins,
+            flow=np.where(mask, self.flow, 0.0),
+            direction=np.where(mask[..., None], self.direction, 0.0),
+            entropy=np.where(mask, self.entropy, 0.0),
+            valid=self.valid & mask,
+            metadata=meta,
+        )
+
+    def resample(self, grid: GridSpec) -> MapOfDynamics:
+        """The MoD on another grid, conserving counts (area-weighted).
+
+        Each source cell's histogram (or flow) is spread over the target cells in proportion
+        to the area they share with it, as if detections were uniform within a cell; counts
+        that fall off the target grid are lost. This works both for coarsening and refining.
+        For a MoD without histograms, entropy and direction are averaged over the source
+        cells weighted by shared area × flow (direction then re-normalised), and flow is
+        spread like a histogram.
+        """
+        if not isinstance(grid, GridSpec):
+            raise InvalidArgumentError(f"grid must be a GridSpec, got {type(grid).__name__}")
+        if grid == self.grid:
+            return self
+        src = self.grid
+        wy = _overlap_matrix(src.origin[1], src.resolution, src.rows,
+                             grid.origin[1], grid.resolution, grid.rows)
+        wx = _overlap_matrix(src.origin[0], src.resolution, src.cols,
+                             grid.origin[0], grid.resolution, grid.cols)
+        meta = {**self.metadata, "resampled_from": src.to_dict()}
+
+        def spread(a: np.ndarray) -> np.ndarray:  # (rows, cols, K) → (R, C, K)
+            return np.einsum("Ii,ijk,Jj->IJk", wy, a, wx, optimize=True)
+
+        if self.histograms is not None:
+            h = np.clip(spread(self.histograms), 0.0, None)
+            return MapOfDynamics.from_histograms(h, grid=grid, metadata=meta)
+        f = self.flow[..., None]
+        flow = spread(f)[..., 0]
+        num_e = spread(f * self.entropy[..., None])[..., 0]
+        vec = spread(f * self.direction)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            entropy = np.where(flow > 0, num_e / np.where(flow > 0, flow, 1.0), 0.0)
+        valid = (spread(self.valid[..., None].astype(np.float64))[..., 0] > 0) & (flow > 0)
+        return MapOfDynamics.from_maps(
+            grid=grid,
+            flow=np.clip(flow, 0.0, None),
+            direction=np.where(valid[..., None], vec, 0.0),
+            entropy=entropy,
+            valid=valid,
+            bins=self.bins,
+            metadata=meta,
+        )
+
+    def summary(self) -> str:
+        """A few human-readable lines: grid, detections kept/dropped, valid cells, ranges."""
+        g = self.grid
+        m = self.metadata
+        lines = [
+            f"grid        {g.rows} x {g.cols} cells @ {g.resolution:g} m, origin "
+            f"({g.origin[0]:g}, {g.origin[1]:g}) m, bins {self.bins}",
+        ]
+        if "n_detections" in m:
+            dropped = ", ".join(
+                f"{k[len('n_dropped_'):]} {m[k]}" for k in
+                ("n_dropped_offgrid", "n_dropped_nonfinite", "n_dropped_static") if k in m
+            )
+            lines.append(f"detections  {m['n_detections']} kept; dropped: {dropped or 'none'}")
+        if m.get("time_window"):
+            t0, t1 = m["time_window"]
+            lines.append(f"time window {t0:g} .. {t1:g} s ({t1 - t0:g} s)")
+        nv = int(self.valid.sum())
+        lines.append(f"valid cells {nv} of {g.size} ({100.0 * nv / g.size:.1f} %)")
+        if nv:
+            f = self.flow[self.valid]
+            e = self.entropy[self.valid]
+            lines.append(
+                f"flow        max {f.max():g}, mean over valid {f.mean():.3g}, total {f.sum():g}"
+            )
+            lines.append(
+                f"entropy     mean over valid {e.mean():.3f} nats (max possible "
+                f"{self.max_entropy:.3f})"
+            )
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write one ``.npz`` (atomically) with a versioned JSON header; returns the path.
+
+        The header holds the format name and version, the grid, the bin count, the metadata
+        and the git SHA of the writing code. The arrays are ``flow``, ``direction``,
+        ``entropy``, ``valid`` and, when present, ``histograms``.
+        """
+        path = Path(path)
+        header = {
+            "format": FILE_FORMAT,
+            "version": FILE_VERSION,
+            "grid": self.grid.to_dict(),
+            "bins": self.bins,
+            "has_histograms": self.histograms is not None,
+            "metadata": self.metadata,
+            "git_sha": git_sha(),
+        }
+        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        if self.histograms is not None:
+            arrays["histograms"] = self.histograms
+        with atomic_write(path) as fh:
+            np.savez_compressed(fh, header=np.array(json.dumps(header)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> MapOfDynamics:
+        """Read a file written by :meth:`save`.
+
+        Raises :class:`~egomod.errors.ModFormatError` naming the file for a missing file, a
+        file that is not an egomod MoD, another format version, or a missing array.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModFormatError(f"{path}: no such MoD file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if "header" not in z.files:
+                    raise ModFormatError(f"{path}: not an egomod MoD file (no header)")
+                header = json.loads(str(z["header"]))
+                if header.get("format") != FILE_FORMAT:
+                    raise ModFormatError(
+                        f"{path}: not an egomod MoD file (format {header.get('format')!r})"
+                    )
+                if header.get("version") != FILE_VERSION:
+                    raise ModFormatError(
+                        f"{path}: MoD file version {header.get('version')!r} is not supported "
+                        f"(this egomod reads version {FILE_VERSION})"
+                    )
+                want = list(_ARRAYS) + (["histograms"] if header.get("has_histograms") else [])
+                missing = [n for n in want if n not in z.files]
+                if missing:
+                    raise ModFormatError(f"{path}: missing array(s) {missing}")
+                arrays = {n: z[n] for n in want}
+        except ModFormatError:
+            raise
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+            # np.load raises BadZipFile (a ValueError... or OSError) on truncated files.
+            raise ModFormatError(f"{path}: cannot read MoD file ({exc})") from exc
+        except Exception as exc:  # zipfile.BadZipFile and friends
+            raise ModFormatError(f"{path}: cannot read MoD file ({exc})") from exc
+        try:
+            grid = GridSpec.from_dict(header["grid"])
+            return cls(
+                grid=grid,
+                bins=header["bins"],
+                flow=arrays["flow"],
+                direction=arrays["direction"],
+                entropy=arrays["entropy"],
+                valid=arrays["valid"],
+                histograms=arrays.get("histograms"),
+                metadata=header.get("metadata", {}),
+            )
+        except (InvalidArgumentError, KeyError) as exc:
+            raise ModFormatError(f"{path}: inconsistent MoD file ({exc})") from exc
+
+
+# ---------------------------------------------------------------------- trajectory files
+def read_trajectories(path: str | os.PathLike, *, frame_rate: float = 25.0) -> np.ndarray:
+    """Read pedestrian trajectories as rows ``(t [s], id, x [m], y [m])``.
+
+    Accepted forms (detected from the file itself):
+
+    * **ETH/UCY text**, whitespace/tab separated, no header: 4 columns
+      ``frame id x y`` or 5 columns ``frame id label x y`` (the copy in
+      ``shared/data/ethucy`` adds an integer label column, ignored). Frames are converted to
+      seconds with ``t = frame / frame_rate``; the benchmark's frames are at 25 fps (samples
+      every 10 frames = 0.4 s), hence the default.
+    * **CSV with a header** naming at least ``t``, ``id``, ``x``, ``y`` (any order; other
+      columns such as ``vx, vy`` are ignored); ``t`` is already in seconds.
+
+    Returns
+    -------
+    ndarray of float64, shape (N, 4)
+
+    Raises
+    ------
+    TrajectoryFormatError
+        Naming the file and line for a wrong column count or a value that is not a number.
+    """
+    path = Path(path)
+    if not (math.isfinite(frame_rate) and frame_rate > 0):
+        raise InvalidArgumentError(f"frame_rate must be finite and > 0, got {frame_rate!r}")
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise TrajectoryFormatError(f"{path}: no such trajectory file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TrajectoryFormatError(f"{path}: cannot read ({exc})") from exc
+    lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
+    if not lines:
+        raise TrajectoryFormatError(f"{path}: the file is empty")
+    first = lines[0][1]
+    if any(c.isalpha() for c in first.replace("e-", "").replace("e+", "")):
+        return _read_csv_with_header(path, lines)
+    rows = []
+    ncols = None
+    for n, ln in lines:
+        parts = ln.replace(",", " ").split()
+        if ncols is None:
+            ncols = len(parts)
+            if ncols not in (4, 5):
+                raise TrajectoryFormatError(
+                    f"{path}:{n}: expected 4 columns (frame id x y) or 5 (frame id label x y), "
+                    f"got {ncols}"
+                )
+        elif len(parts) != ncols:
+            raise TrajectoryFormatError(
+                f"{path}:{n}: expected {ncols} columns like line {lines[0][0]}, got {len(parts)}"
+            )
+        try:
+            rows.append([float(v) for v in parts])
+        except ValueError:
+            raise TrajectoryFormatError(f"{path}:{n}: not a number in {ln.strip()!r}") from None
+    arr = np.asarray(rows, dtype=np.float64)
+    if ncols == 5:
+        arr = arr[:, [0, 1, 3, 4]]
+    arr[:, 0] /= frame_rate
+    _check_finite_tracks(path, arr)
+    return arr
+
+
+def _read_csv_with_header(path: Path, lines: list[tuple[int, str]]) -> np.ndarray:
+    sep = "," if "," in lines[0][1] else None
+    names = [c.strip().lower() for c in lines[0][1].split(sep)]
+    missing = [c for c in ("t", "id", "x", "y") if c not in names]
+    if missing:
+        raise TrajectoryFormatError(
+            f"{path}:{lines[0][0]}: header {names} lacks column(s) {missing} (need t,id,x,y)"
+        )
+    idx = [names.index(c) for c in ("t", "id", "x", "y")]
+    rows = []
+    for n, ln in lines[1:]:
+        parts = [p.strip() for p in ln.split(sep)]
+        if len(parts) != len(names):
+            raise TrajectoryFormatError(
+                f"{path}:{n}: expected {len(names)} columns as in the header, got {len(parts)}"
+            )
+        try:
+            rows.append([float(parts[k]) for k in idx])
+        except ValueError:
+            raise TrajectoryFormatError(f"{path}:{n}: not a number in {ln.strip()!r}") from None
+    arr = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+    _check_finite_tracks(path, arr)
+    return arr
+
+
+def _check_finite_tracks(path: Path, arr: np.ndarray) -> None:
+    bad = ~np.all(np.isfinite(arr), axis=1)
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        raise TrajectoryFormatError(f"{path}: row {k + 1} has a non-finite value {arr[k].tolist()}")
+
+
+def write_trajectories_csv(path: str | os.PathLike, tracks, *, columns=("t", "id", "x", "y")):
+    """Write trajectory rows as a CSV with a header (atomically); the inverse of the reader."""
+    tracks = np.asarray(tracks, dtype=np.float64)
+    if tracks.ndim != 2 or tracks.shape[1] != len(columns):
+        raise InvalidArgumentError(
+            f"tracks must have shape (N, {len(columns)}) for columns {list(columns)}, "
+            f"got {tracks.shape}"
+        )
+    with atomic_write(path, "w") as fh:
+        fh.write(",".join(columns) + "\n")
+        np.savetxt(fh, tracks, delimiter=",", fmt="%.6g")
