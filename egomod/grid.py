@@ -57,19 +57,21 @@ class GridSpec:
         try:
             x0, y0 = (float(v) for v in self.origin)
         except (TypeError, ValueError):
-            raise GridError(f"grid origin must be two numbers (x0, y0), got {self.origin!r}")
+            raise GridError(
+                f"grid origin must be two numbers (x0, y0), got {self.origin!r}"
+            ) from None
         if not (math.isfinite(x0) and math.isfinite(y0)):
             raise GridError(f"grid origin must be finite, got {self.origin!r}")
         try:
             r = float(self.resolution)
         except (TypeError, ValueError):
-            raise GridError(f"grid resolution must be a number, got {self.resolution!r}")
+            raise GridError(f"grid resolution must be a number, got {self.resolution!r}") from None
         if not (math.isfinite(r) and r > 0):
             raise GridError(f"grid resolution must be finite and > 0 m, got {self.resolution!r}")
         try:
             rows, cols = self.shape
         except (TypeError, ValueError):
-            raise GridError(f"grid shape must be (rows, cols), got {self.shape!r}")
+            raise GridError(f"grid shape must be (rows, cols), got {self.shape!r}") from None
         for name, v in (("rows", rows), ("cols", cols)):
             if isinstance(v, bool) or int(v) != v or int(v) <= 0:
                 raise GridError(f"grid {name} must be a positive integer, got {v!r}")

@@ -638,9 +638,8 @@ def read_trajectories(path: str | os.PathLike, *, frame_rate: float = 25.0) -> n
     lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
     if not lines:
         raise TrajectoryFormatError(f"{path}: the file is empty")
-    first = lines[0][1]
-    if any(c.isalpha() for c in first.replace("e-", "").replace("e+", "")):
-        return _read_csv_with_header(path, lines)
+    if not any(_is_number(tok) for tok in lines[0][1].replace(",", " ").split()):
+        return _read_csv_with_header(path, lines)  # a header line: no token is a number
     rows = []
     ncols = None
     for n, ln in lines:
@@ -666,6 +665,14 @@ def read_trajectories(path: str | os.PathLike, *, frame_rate: float = 25.0) -> n
     arr[:, 0] /= frame_rate
     _check_finite_tracks(path, arr)
     return arr
+
+
+def _is_number(tok: str) -> bool:
+    try:
+        float(tok)
+    except ValueError:
+        return False
+    return True
 
 
 def _read_csv_with_header(path: Path, lines: list[tuple[int, str]]) -> np.ndarray:

@@ -1,0 +1,160 @@
+"""The ``egomod`` command line.
+
+Sub-commands (one module does the work for each; this file only parses and reports)::
+
+    egomod mod build --trajectories FILE --resolution 0.3 --out mod.npz [--plot mod.png]
+    egomod mod info FILE.npz [--plot mod.png]
+
+Errors of the package (:class:`~egomod.errors.EgoModError`) and bad arguments are reported as
+one line on stderr, ``egomod: error: ...``, with exit status 2 — never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from egomod.errors import EgoModError, InvalidArgumentError
+
+EXIT_USAGE = 2
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are a single line (and exit status 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="egomod", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+
+    mod = sub.add_parser("mod", help="build and inspect Maps of Dynamics")
+    msub = mod.add_subparsers(dest="mod_command", required=True, parser_class=OneLineParser)
+    b = msub.add_parser(
+        "build",
+        help="build a MoD from trajectories (ETH/UCY text, or CSV with t,id,x,y)",
+        description="Build a Map of Dynamics from tracked trajectories and save it as .npz.",
+    )
+    b.add_argument("--trajectories", required=True, type=Path, metavar="FILE")
+    b.add_argument("--resolution", type=_positive_float, default=0.3, metavar="M",
+                   help="cell side in metres (default 0.3)")
+    b.add_argument("--bins", type=int, default=8, help="direction bins B (default 8)")
+    b.add_argument("--min-displacement", type=float, default=None, metavar="M",
+                   help="steps shorter than this give no direction (default 0.02 m)")
+    b.add_argument("--frame-rate", type=_positive_float, default=25.0, metavar="HZ",
+                   help="frames per second of ETH/UCY frame numbers (default 25)")
+    grid = b.add_mutually_exclusive_group()
+    grid.add_argument("--bounds", type=float, nargs=4, metavar=("XMIN", "YMIN", "XMAX", "YMAX"),
+                      help="grid extent in metres (default: the data's extent plus --margin)")
+    grid.add_argument("--map", type=Path, metavar="MAP.yaml",
+                      help="use the grid of this nav2 map (resolution is then the map's)")
+    b.add_argument("--margin", type=float, default=0.5, metavar="M",
+                   help="margin around the data when the grid comes from the data (0.5 m)")
+    b.add_argument("--out", required=True, type=Path, metavar="MOD.npz")
+    b.add_argument("--plot", type=Path, metavar="PNG", help="also plot flow/direction/entropy")
+
+    i = msub.add_parser("info", help="print the summary of a MoD file")
+    i.add_argument("file", type=Path, metavar="MOD.npz")
+    i.add_argument("--plot", type=Path, metavar="PNG")
+    return p
+
+
+def _cmd_mod_build(args) -> int:
+    import numpy as np
+
+    from egomod.grid import GridSpec
+    from egomod.mod import DEFAULT_MIN_DISPLACEMENT, MapOfDynamics, read_trajectories
+
+    tracks = read_trajectories(args.trajectories, frame_rate=args.frame_rate)
+    if args.map is not None:
+        from egomod.maps import OccupancyMap
+
+        occ = OccupancyMap.load(args.map)
+        grid, occupied = occ.grid, occ.occupied
+    else:
+        if args.bounds is not None:
+            xmin, ymin, xmax, ymax = args.bounds
+        else:
+            if not (math.isfinite(args.margin) and args.margin >= 0):
+                raise InvalidArgumentError(f"--margin must be >= 0 m, got {args.margin}")
+            if len(tracks) == 0:
+                raise InvalidArgumentError(f"{args.trajectories}: no trajectory rows")
+            r = args.resolution
+            # Snap the origin down to a multiple of the resolution so grids of one site align.
+            xmin = math.floor((tracks[:, 2].min() - args.margin) / r) * r
+            ymin = math.floor((tracks[:, 3].min() - args.margin) / r) * r
+            xmax = tracks[:, 2].max() + args.margin
+            ymax = tracks[:, 3].max() + args.margin
+        grid = GridSpec.from_bounds(xmin, ymin, xmax, ymax, args.resolution)
+        occupied = None
+    min_disp = DEFAULT_MIN_DISPLACEMENT if args.min_displacement is None else args.min_displacement
+    mod = MapOfDynamics.from_trajectories(
+        tracks, grid=grid, bins=args.bins, min_displacement=min_disp,
+        metadata={"trajectories": str(args.trajectories), "frame_rate_hz": args.frame_rate},
+    )
+    mod.save(args.out)
+    print(f"source      {args.trajectories} ({len(tracks)} rows, "
+          f"{len(np.unique(tracks[:, 1]))} tracks)")
+    print(mod.summary())
+    print(f"wrote       {args.out}")
+    if args.plot is not None:
+        _plot(mod, args.plot, occupied, f"MoD of {args.trajectories.name}")
+    return 0
+
+
+def _cmd_mod_info(args) -> int:
+    from egomod.mod import MapOfDynamics
+
+    mod = MapOfDynamics.load(args.file)
+    print(f"file        {args.file}")
+    print(mod.summary())
+    if args.plot is not None:
+        _plot(mod, args.plot, None, f"MoD {args.file.name}")
+    return 0
+
+
+def _plot(mod, path: Path, occupied, title: str) -> None:
+    from egomod.viz import plot_mod, save_figure
+
+    save_figure(plot_mod(mod, occupied=occupied, title=title), path)
+    print(f"plotted     {path}")
+
+
+COMMANDS = {("mod", "build"): _cmd_mod_build, ("mod", "info"): _cmd_mod_info}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``egomod`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    key = (args.command, getattr(args, f"{args.command}_command", None))
+    try:
+        return COMMANDS[key](args)
+    except EgoModError as exc:
+        print(f"egomod: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:  # e.g. an output folder that does not exist
+        print(f"egomod: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("egomod: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

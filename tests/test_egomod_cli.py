@@ -1,0 +1,67 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from egomod.cli import main
+from egomod.mod import MapOfDynamics
+
+STUDENTS = Path(__file__).resolve().parents[2] / "shared" / "data" / "ethucy" / \
+    "students003_train.txt"
+
+
+def test_mod_build_end_to_end(tmp_path, capsys):
+    out = tmp_path / "mod.npz"
+    png = tmp_path / "mod.png"
+    rc = main(["mod", "build", "--trajectories", str(STUDENTS), "--resolution", "0.5",
+               "--out", str(out), "--plot", str(png)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "14099 kept" in text and "static 1178" in text and "364 tracks" in text
+    mod = MapOfDynamics.load(out)
+    assert mod.grid.resolution == 0.5
+    assert mod.flow.sum() == 14099
+    # origin snapped to a multiple of the resolution, below the data minus the margin
+    assert all(abs(o / 0.5 - round(o / 0.5)) < 1e-9 for o in mod.grid.origin)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["mod", "info", str(out)]) == 0
+    assert "valid cells" in capsys.readouterr().out
+
+
+def test_mod_build_with_bounds_drops_outside(tmp_path, capsys):
+    out = tmp_path / "m.npz"
+    assert main(["mod", "build", "--trajectories", str(STUDENTS), "--bounds", "0", "0", "5", "5",
+                 "--out", str(out)]) == 0
+    mod = MapOfDynamics.load(out)
+    assert mod.metadata["n_dropped_offgrid"] > 0
+    assert mod.flow.sum() + mod.metadata["n_dropped_offgrid"] == 14099
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--trajectories", "missing.txt"], "no such trajectory file"),
+    (["--trajectories", str(STUDENTS), "--resolution", "0"], "--resolution"),
+    (["--trajectories", str(STUDENTS), "--bins", "1"], "bins must be an integer >= 2, got 1"),
+    (["--trajectories", str(STUDENTS), "--min-displacement", "-1"], "min_displacement"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, word):
+    # argparse-level errors exit through SystemExit, package errors return the code
+    try:
+        rc = main(["mod", "build", *args, "--out", str(tmp_path / "x.npz")])
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert word in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_cli_subprocess_has_no_traceback(tmp_path):
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1 2 3\n")
+    r = subprocess.run([sys.executable, "-m", "egomod.cli", "mod", "build", "--trajectories",
+                        str(bad), "--out", str(tmp_path / "o.npz")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert r.stderr.strip() == f"egomod: error: {bad}:1: expected 4 columns (frame id x y) or 5 " \
+                               f"(frame id label x y), got 3"
