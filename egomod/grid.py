@@ -171,25 +171,40 @@ class GridSpec:
         j = np.asarray(j)
         return (i >= 0) & (i < self.rows) & (j >= 0) & (j < self.cols)
 
+    def locate(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cell indices of world points plus a mask of the points that lie on the grid.
+
+        The fast path for large batches of detections: one pass, no exception for
+        non-finite input (NaN or inf points are simply *not inside*).
+
+        Returns
+        -------
+        i, j : ndarray of int64
+            Cell indices; meaningful only where ``inside`` is True.
+        inside : ndarray of bool
+            Points that fall in a cell of this grid (the far edges are open).
+        """
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        inv = 1.0 / self.resolution
+        fx = x - self.origin[0]
+        fx *= inv
+        fy = y - self.origin[1]
+        fy *= inv
+        with np.errstate(invalid="ignore"):  # NaN compares False: not inside
+            inside = (fx >= 0) & (fx < self.cols) & (fy >= 0) & (fy < self.rows)
+            # fx ∈ [0, cols) inside, so truncation is the floor; outside values are don't-care.
+            j = fx.astype(np.int64)
+            i = fy.astype(np.int64)
+        return i, j, inside
+
     def contains(self, x, y) -> np.ndarray:
         """Boolean mask: which world points ``(x, y)`` [m] fall in a cell of this grid.
 
         Non-finite points are simply *not* contained (no error), so this doubles as the
         filter for raw detections.
         """
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        xmin, ymin, xmax, ymax = self.bounds
-        with np.errstate(invalid="ignore"):
-            inside = (x >= xmin) & (x < xmax) & (y >= ymin) & (y < ymax)
-        if not np.any(inside):
-            return inside
-        # Guard the edge case where x is a hair below xmax but floors onto cols.
-        ok = np.zeros(np.broadcast(x, y).shape, dtype=bool)
-        xb, yb = np.broadcast_arrays(x, y)
-        ii, jj = self.world_to_cell(xb[inside], yb[inside])
-        ok[inside] = self.in_bounds(ii, jj)
-        return ok
+        return self.locate(x, y)[2]
 
     def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
         """``(X, Y)``, each ``(rows, cols)``: the world coordinates of every cell centre [m]."""
