@@ -1,0 +1,730 @@
+"""Crowd scenes as data: ``maps/<site>/scenes/*.yaml`` loaded into frozen dataclasses.
+
+A scene says *who walks where*: agent groups, each with a count, a desired-speed distribution,
+staggered start times and a journey (a loop of waypoints, a back-and-forth walk or a one-way
+path), plus named queues (a reception desk served one agent every N seconds) and named waiting
+sets (beds, chairs: each agent stays ``wait_s`` seconds). :func:`egomod.sim.crowd.simulate`
+turns a :class:`Scene` into JuPedSim stages and journeys. The full schema, with units and
+defaults, is in ``docs/simulation.md``; in short::
+
+    description: free text                      # optional
+    dt_s: 0.01                                  # JuPedSim step [s]
+    warmup_s: 60                                # simulated before recording starts [s]
+    model: {kind: collision_free_speed, strength_neighbor_repulsion: 8.0, ...}
+    queues:
+      reception: {positions: [desk, [3.0, 4.2], [3.0, 4.8]], service_time_s: 15}
+    waiting_sets:
+      waiting_area: {positions: [[1, 1], [1.6, 1]], wait_s: 30}
+    groups:
+      - name: patients
+        count: 4
+        speed: {mean: 1.1, std: 0.15}           # [m/s]; a bare number means std 0
+        start_s: 0                              # first agent enters at this time [s]
+        interval_s: 4                           # then one more every interval_s [s]
+        spawn: entrance                         # default: the journey's first point
+        journey:
+          kind: loop                            # loop | back_and_forth | path
+          steps: [entrance, {queue: reception}, {wait: waiting_area}, ward_1]
+
+A *point* is a place name from the site's ``places.yaml`` or ``[x, y]`` in metres (world frame).
+Every error is a :class:`~egomod.errors.ConfigError` whose message starts with the file and the
+field path, e.g. ``office_base.yaml: groups[1].journey.kind: ...``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from egomod.errors import ConfigError
+
+Point = tuple[float, float]
+
+MODEL_KINDS = ("collision_free_speed",)
+"""Operational models a scene may name (JuPedSim's ``CollisionFreeSpeedModel``)."""
+
+JOURNEY_KINDS = ("loop", "back_and_forth", "path")
+"""``loop``: steps in order, then back to the first, forever. ``back_and_forth``: steps in
+order, then in reverse, forever. ``path``: steps once; at the last waypoint the agent leaves
+and a fresh agent of the group enters at the spawn point (constant head count)."""
+
+DEFAULT_WAYPOINT_DISTANCE_M = 0.5
+"""A waypoint counts as reached within this distance [m] (JuPedSim's waypoint ``distance``)."""
+
+
+# ---------------------------------------------------------------------- dataclasses
+@dataclass(frozen=True)
+class ModelParams:
+    """Parameters of JuPedSim's collision-free speed model (Tordeux et al. 2016).
+
+    Attributes
+    ----------
+    kind : str
+        ``"collision_free_speed"`` (the only model so far).
+    strength_neighbor_repulsion : float
+        Strength of the repulsion from neighbours [m] (JuPedSim default 8.0).
+    range_neighbor_repulsion : float
+        Range of the repulsion from neighbours [m] (default 0.1).
+    strength_geometry_repulsion : float
+        Strength of the repulsion from walls [m] (default 5.0).
+    range_geometry_repulsion : float
+        Range of the repulsion from walls [m] (default 0.02).
+    """
+
+    kind: str = "collision_free_speed"
+    strength_neighbor_repulsion: float = 8.0
+    range_neighbor_repulsion: float = 0.1
+    strength_geometry_repulsion: float = 5.0
+    range_geometry_repulsion: float = 0.02
+
+
+@dataclass(frozen=True)
+class Speed:
+    """Desired-speed distribution of a group: normal, clipped to ``mean ± 2·std`` and ≥ 0.2.
+
+    Attributes
+    ----------
+    mean : float
+        Mean desired speed [m/s], > 0.
+    std : float
+        Standard deviation [m/s], ≥ 0 (0: every agent walks at ``mean``).
+    """
+
+    mean: float
+    std: float = 0.0
+
+
+@dataclass(frozen=True)
+class WaypointStep:
+    """Walk to ``point`` [m]; reached within ``distance_m`` [m]."""
+
+    point: Point
+    distance_m: float = DEFAULT_WAYPOINT_DISTANCE_M
+    field: str = ""
+
+
+@dataclass(frozen=True)
+class QueueStep:
+    """Join the named queue (:class:`Queue`) and leave it when served."""
+
+    queue: str
+    field: str = ""
+
+
+@dataclass(frozen=True)
+class WaitStep:
+    """Take a free position of the named waiting set and stay ``wait_s`` [s] (None: the set's)."""
+
+    waiting_set: str
+    wait_s: float | None = None
+    field: str = ""
+
+
+Step = WaypointStep | QueueStep | WaitStep
+
+
+@dataclass(frozen=True)
+class Queue:
+    """A service line (JuPedSim ``NotifiableQueueStage``).
+
+    Attributes
+    ----------
+    name : str
+    positions : tuple of (x, y)
+        Waiting positions [m], the head of the queue first. Extra agents wait at the last one.
+    service_time_s : float
+        The agent at the head is released ``service_time_s`` seconds after it got there (> 0).
+    """
+
+    name: str
+    positions: tuple[Point, ...]
+    service_time_s: float
+    field: str = ""
+
+
+@dataclass(frozen=True)
+class WaitingSet:
+    """Positions where agents stay a while (beds, chairs), each holding one agent at a time.
+
+    Attributes
+    ----------
+    name : str
+    positions : tuple of (x, y)
+        The places to wait [m]; an arriving agent takes the one with the fewest agents heading
+        for it (the first on a tie).
+    wait_s : float
+        How long an agent stays once it has reached its position [s] (> 0); a
+        :class:`WaitStep` may override it.
+    """
+
+    name: str
+    positions: tuple[Point, ...]
+    wait_s: float
+    field: str = ""
+
+
+@dataclass(frozen=True)
+class Journey:
+    """What the agents of a group do: ``kind`` (see :data:`JOURNEY_KINDS`) over ``steps``."""
+
+    kind: str
+    steps: tuple[Step, ...]
+
+    def expanded(self) -> tuple[Step, ...]:
+        """The steps in walking order of one period (``back_and_forth`` adds the way back)."""
+        if self.kind == "back_and_forth":
+            return self.steps + tuple(reversed(self.steps[1:-1]))
+        return self.steps
+
+
+@dataclass(frozen=True)
+class Group:
+    """A group of identical-behaving agents.
+
+    Attributes
+    ----------
+    name : str
+        Unique within the scene.
+    count : int
+        Number of agents (≥ 1), kept constant (``path`` journeys respawn).
+    journey : Journey
+    speed : Speed
+        Desired speed [m/s].
+    radius_m : float
+        Agent radius [m] (default 0.2).
+    time_gap_s : float
+        CFSM time gap [s] (default 1.0): how fast an agent closes a gap to the one ahead.
+    start_s : float
+        Simulation time of the first agent's entry [s] (default 0).
+    interval_s : float
+        Time between the entries of successive agents [s] (default 2.0).
+    spawn : (x, y)
+        Where agents enter [m] (default: the first point of the journey).
+    spawn_jitter_m : float
+        Agents enter uniformly within this radius of ``spawn`` [m] (default 0.5).
+    """
+
+    name: str
+    count: int
+    journey: Journey
+    speed: Speed
+    radius_m: float = 0.2
+    time_gap_s: float = 1.0
+    start_s: float = 0.0
+    interval_s: float = 2.0
+    spawn: Point = (0.0, 0.0)
+    spawn_jitter_m: float = 0.5
+    field: str = ""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A crowd scene: groups, shared queues and waiting sets, model parameters.
+
+    Attributes
+    ----------
+    name : str
+        The file stem (``office_base``).
+    groups : tuple of Group
+    queues : tuple of Queue
+    waiting_sets : tuple of WaitingSet
+    model : ModelParams
+    dt_s : float
+        JuPedSim iteration step [s] (default 0.01, the library's recommended value).
+    warmup_s : float
+        Simulated time before recording starts [s] (default 60), so that recordings begin from
+        a populated steady state.
+    description : str
+    source : str or None
+        The file the scene came from (``None`` for a scene built from a dict).
+    sha256 : str or None
+        SHA-256 of that file's bytes, for provenance.
+    """
+
+    name: str
+    groups: tuple[Group, ...]
+    queues: tuple[Queue, ...] = ()
+    waiting_sets: tuple[WaitingSet, ...] = ()
+    model: ModelParams = field(default_factory=ModelParams)
+    dt_s: float = 0.01
+    warmup_s: float = 60.0
+    description: str = ""
+    source: str | None = None
+    sha256: str | None = None
+
+    @property
+    def n_agents(self) -> int:
+        """Total number of agents (sum of the group counts)."""
+        return sum(g.count for g in self.groups)
+
+    def queue(self, name: str) -> Queue:
+        """The queue called ``name`` (KeyError if none)."""
+        for q in self.queues:
+            if q.name == name:
+                return q
+        raise KeyError(name)
+
+    def waiting_set(self, name: str) -> WaitingSet:
+        """The waiting set called ``name`` (KeyError if none)."""
+        for w in self.waiting_sets:
+            if w.name == name:
+                return w
+        raise KeyError(name)
+
+    def points(self) -> list[tuple[str, Point]]:
+        """Every point of the scene with its field path: ``[(field, (x, y)), ...]`` [m]."""
+        out: list[tuple[str, Point]] = []
+        for q in self.queues:
+            out += [(f"{q.field}.positions[{k}]", p) for k, p in enumerate(q.positions)]
+        for w in self.waiting_sets:
+            out += [(f"{w.field}.positions[{k}]", p) for k, p in enumerate(w.positions)]
+        for g in self.groups:
+            out.append((f"{g.field}.spawn", g.spawn))
+            out += [(s.field, s.point) for s in g.journey.steps if isinstance(s, WaypointStep)]
+        return out
+
+    def check_walkable(self, walkable, *, note: str = "") -> None:
+        """Raise :class:`ConfigError` naming the file, field and point of the first point that
+        is not strictly inside ``walkable`` (a shapely geometry or anything with ``.walkable``).
+        ``note`` is appended to "the walkable area" in the message.
+        """
+        geom = _walkable_geometry(walkable)
+        import shapely
+
+        shapely.prepare(geom)
+        for fld, (x, y) in self.points():
+            if not geom.contains(shapely.Point(x, y)):
+                raise ConfigError(
+                    f"{self.source or self.name}: {fld}: point ({x:.3f}, {y:.3f}) m is outside "
+                    f"the walkable area{note} (inside a wall, furniture or off the map)"
+                )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved scene (place names replaced by coordinates) as a JSON-able dict."""
+
+        def step(s: Step) -> dict[str, Any]:
+            if isinstance(s, WaypointStep):
+                return {"waypoint": list(s.point), "distance_m": s.distance_m}
+            if isinstance(s, QueueStep):
+                return {"queue": s.queue}
+            return {"wait": s.waiting_set, **({} if s.wait_s is None else {"wait_s": s.wait_s})}
+
+        return {
+            "name": self.name,
+            "source": self.source,
+            "sha256": self.sha256,
+            "description": self.description,
+            "dt_s": self.dt_s,
+            "warmup_s": self.warmup_s,
+            "model": {k: getattr(self.model, k) for k in _MODEL_KEYS},
+            "queues": {
+                q.name: {"positions": [list(p) for p in q.positions],
+                         "service_time_s": q.service_time_s}
+                for q in self.queues
+            },
+            "waiting_sets": {
+                w.name: {"positions": [list(p) for p in w.positions], "wait_s": w.wait_s}
+                for w in self.waiting_sets
+            },
+            "groups": [
+                {
+                    "name": g.name,
+                    "count": g.count,
+                    "speed": {"mean": g.speed.mean, "std": g.speed.std},
+                    "radius_m": g.radius_m,
+                    "time_gap_s": g.time_gap_s,
+                    "start_s": g.start_s,
+                    "interval_s": g.interval_s,
+                    "spawn": list(g.spawn),
+                    "spawn_jitter_m": g.spawn_jitter_m,
+                    "journey": {"kind": g.journey.kind,
+                                "steps": [step(s) for s in g.journey.steps]},
+                }
+                for g in self.groups
+            ],
+        }
+
+
+_MODEL_KEYS = (
+    "kind",
+    "strength_neighbor_repulsion",
+    "range_neighbor_repulsion",
+    "strength_geometry_repulsion",
+    "range_geometry_repulsion",
+)
+_TOP_KEYS = ("description", "dt_s", "warmup_s", "model", "queues", "waiting_sets", "groups")
+_GROUP_KEYS = (
+    "name", "count", "journey", "speed", "radius_m", "time_gap_s", "start_s", "interval_s",
+    "spawn", "spawn_jitter_m",
+)
+
+
+# ---------------------------------------------------------------------- loading
+def load_scene(
+    path: str | os.PathLike,
+    *,
+    places: Mapping[str, Any] | None = None,
+    geometry=None,
+) -> Scene:
+    """Load and validate a scene file.
+
+    Parameters
+    ----------
+    path
+        A scene YAML file.
+    places
+        Place name → place (anything with ``.x`` and ``.y`` [m], or an ``(x, y)`` pair), used to
+        resolve point names. Default: the site's ``places.yaml`` when the file lies in
+        ``<site>/scenes/``.
+    geometry
+        The walkable area to check every point against: a shapely (Multi)Polygon or an object
+        with ``.walkable`` (:class:`egomod.maps.SiteGeometry`). Default: the site's geometry
+        when the file lies in ``<site>/scenes/`` and the site has a ``site.yaml``; with neither,
+        the check is left to :func:`egomod.sim.crowd.simulate`.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable YAML, an unknown or missing key, a bad value, an unknown place, a point
+        outside the walkable area, a scene with no agents. The message starts with the file
+        and the field path.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read scene file ({e.strerror})") from e
+    try:
+        data = yaml.safe_load(raw.decode("utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not valid YAML: {e}") from e
+    site = _site_dir_of(path)
+    if places is None and site is not None and (site / "places.yaml").is_file():
+        places = _load_site_places(site / "places.yaml")
+    if geometry is None and site is not None and (site / "site.yaml").is_file():
+        geometry = _load_site_geometry(site)
+    return parse_scene(
+        data,
+        name=path.stem,
+        source=str(path),
+        places=places,
+        geometry=geometry,
+        sha256=hashlib.sha256(raw).hexdigest(),
+    )
+
+
+def parse_scene(
+    data: Any,
+    *,
+    name: str = "scene",
+    source: str | None = None,
+    places: Mapping[str, Any] | None = None,
+    geometry=None,
+    sha256: str | None = None,
+) -> Scene:
+    """Validate a scene given as a mapping (the parsed YAML) and build the :class:`Scene`.
+
+    ``source`` names the origin in error messages (default ``name``); ``places`` and
+    ``geometry`` are as in :func:`load_scene` but never looked up automatically.
+    """
+    r = _Reader(source or name, places)
+    top = r.mapping(data, "", allowed=_TOP_KEYS, required=("groups",))
+    model = ModelParams()
+    if "model" in top:
+        m = r.mapping(top["model"], "model", allowed=_MODEL_KEYS)
+        kind = m.get("kind", "collision_free_speed")
+        if kind not in MODEL_KINDS:
+            raise r.error("model.kind", f"unknown model {kind!r}; expected one of {MODEL_KINDS}")
+        model = ModelParams(
+            kind=kind,
+            **{
+                k: r.number(m[k], f"model.{k}", minimum=0.0)
+                for k in _MODEL_KEYS[1:]
+                if k in m
+            },
+        )
+    dt_s = r.number(top.get("dt_s", 0.01), "dt_s", minimum=1e-4, exclusive=False)
+    if dt_s > 0.1:
+        raise r.error("dt_s", f"{dt_s} s is too coarse for the pedestrian model (use <= 0.1 s)")
+    warmup_s = r.number(top.get("warmup_s", 60.0), "warmup_s", minimum=0.0)
+    description = top.get("description", "")
+    if not isinstance(description, str):
+        raise r.error("description", f"must be text, got {description!r}")
+
+    queues = tuple(
+        Queue(
+            name=qn,
+            positions=r.points(q["positions"], f"queues.{qn}.positions"),
+            service_time_s=r.number(q["service_time_s"], f"queues.{qn}.service_time_s",
+                                    minimum=0.0, exclusive=True),
+            field=f"queues.{qn}",
+        )
+        for qn, q in (
+            (qn, r.mapping(q, f"queues.{qn}", allowed=("positions", "service_time_s"),
+                           required=("positions", "service_time_s")))
+            for qn, q in r.named(top.get("queues", {}), "queues").items()
+        )
+    )
+    waiting_sets = tuple(
+        WaitingSet(
+            name=wn,
+            positions=r.points(w["positions"], f"waiting_sets.{wn}.positions"),
+            wait_s=r.number(w["wait_s"], f"waiting_sets.{wn}.wait_s", minimum=0.0,
+                            exclusive=True),
+            field=f"waiting_sets.{wn}",
+        )
+        for wn, w in (
+            (wn, r.mapping(w, f"waiting_sets.{wn}", allowed=("positions", "wait_s"),
+                           required=("positions", "wait_s")))
+            for wn, w in r.named(top.get("waiting_sets", {}), "waiting_sets").items()
+        )
+    )
+    overlap = {q.name for q in queues} & {w.name for w in waiting_sets}
+    if overlap:
+        raise r.error("waiting_sets", f"names {sorted(overlap)} are also queue names")
+
+    groups_raw = top["groups"]
+    if not isinstance(groups_raw, list) or not groups_raw:
+        raise r.error("groups", "a scene needs a non-empty list of agent groups (no agents)")
+    groups = []
+    seen: set[str] = set()
+    for gi, g in enumerate(groups_raw):
+        groups.append(_parse_group(r, g, f"groups[{gi}]", queues, waiting_sets))
+        if groups[-1].name in seen:
+            raise r.error(f"groups[{gi}].name", f"duplicate group name {groups[-1].name!r}")
+        seen.add(groups[-1].name)
+
+    scene = Scene(
+        name=name,
+        groups=tuple(groups),
+        queues=queues,
+        waiting_sets=waiting_sets,
+        model=model,
+        dt_s=dt_s,
+        warmup_s=warmup_s,
+        description=description,
+        source=source,
+        sha256=sha256,
+    )
+    if geometry is not None:
+        scene.check_walkable(geometry)
+    return scene
+
+
+def _parse_group(r: _Reader, g: Any, f: str, queues, waiting_sets) -> Group:
+    g = r.mapping(g, f, allowed=_GROUP_KEYS, required=("name", "count", "journey", "speed"))
+    name = g["name"]
+    if not isinstance(name, str) or not name:
+        raise r.error(f"{f}.name", f"must be a non-empty string, got {name!r}")
+    count = g["count"]
+    if isinstance(count, bool) or not isinstance(count, int):
+        raise r.error(f"{f}.count", f"must be an integer, got {count!r}")
+    if count < 1:
+        raise r.error(f"{f}.count", f"must be >= 1, got {count} (a group with no agents)")
+    journey = _parse_journey(r, g["journey"], f"{f}.journey", queues, waiting_sets)
+    speed = _parse_speed(r, g["speed"], f"{f}.speed")
+    if "spawn" in g:
+        spawn = r.point(g["spawn"], f"{f}.spawn")
+    else:
+        spawn = _first_point(journey.steps[0], queues, waiting_sets)
+    return Group(
+        name=name,
+        count=count,
+        journey=journey,
+        speed=speed,
+        radius_m=r.number(g.get("radius_m", 0.2), f"{f}.radius_m", minimum=0.05, exclusive=False),
+        time_gap_s=r.number(g.get("time_gap_s", 1.0), f"{f}.time_gap_s", minimum=0.0,
+                            exclusive=True),
+        start_s=r.number(g.get("start_s", 0.0), f"{f}.start_s", minimum=0.0),
+        interval_s=r.number(g.get("interval_s", 2.0), f"{f}.interval_s", minimum=0.0),
+        spawn=spawn,
+        spawn_jitter_m=r.number(g.get("spawn_jitter_m", 0.5), f"{f}.spawn_jitter_m",
+                                minimum=0.0),
+        field=f,
+    )
+
+
+def _parse_speed(r: _Reader, s: Any, f: str) -> Speed:
+    if isinstance(s, (int, float)) and not isinstance(s, bool):
+        return Speed(mean=r.number(s, f, minimum=0.0, exclusive=True), std=0.0)
+    s = r.mapping(s, f, allowed=("mean", "std"), required=("mean",))
+    return Speed(
+        mean=r.number(s["mean"], f"{f}.mean", minimum=0.0, exclusive=True),
+        std=r.number(s.get("std", 0.0), f"{f}.std", minimum=0.0),
+    )
+
+
+def _parse_journey(r: _Reader, j: Any, f: str, queues, waiting_sets) -> Journey:
+    j = r.mapping(j, f, allowed=("kind", "steps"), required=("kind", "steps"))
+    kind = j["kind"]
+    if kind not in JOURNEY_KINDS:
+        raise r.error(f"{f}.kind", f"unknown journey kind {kind!r}; expected one of "
+                                   f"{', '.join(JOURNEY_KINDS)}")
+    raw = j["steps"]
+    if not isinstance(raw, list) or len(raw) < 2:
+        raise r.error(f"{f}.steps", f"must be a list of at least 2 steps, got {raw!r}")
+    qnames = {q.name for q in queues}
+    wnames = {w.name for w in waiting_sets}
+    steps: list[Step] = []
+    for k, s in enumerate(raw):
+        sf = f"{f}.steps[{k}]"
+        if isinstance(s, (str, list)):
+            steps.append(WaypointStep(point=r.point(s, sf), field=sf))
+            continue
+        if not isinstance(s, dict) or len(set(s) & {"waypoint", "queue", "wait"}) != 1:
+            raise r.error(sf, f"a step is a point (place name or [x, y]) or a mapping with "
+                              f"exactly one of 'waypoint', 'queue', 'wait'; got {s!r}")
+        if "waypoint" in s:
+            s = r.mapping(s, sf, allowed=("waypoint", "distance_m"))
+            steps.append(WaypointStep(
+                point=r.point(s["waypoint"], f"{sf}.waypoint"),
+                distance_m=r.number(s.get("distance_m", DEFAULT_WAYPOINT_DISTANCE_M),
+                                    f"{sf}.distance_m", minimum=0.0, exclusive=True),
+                field=f"{sf}.waypoint",
+            ))
+        elif "queue" in s:
+            s = r.mapping(s, sf, allowed=("queue",))
+            if s["queue"] not in qnames:
+                raise r.error(f"{sf}.queue", f"no queue {s['queue']!r} in 'queues' "
+                                             f"(defined: {sorted(qnames)})")
+            steps.append(QueueStep(queue=s["queue"], field=f"{sf}.queue"))
+        else:
+            s = r.mapping(s, sf, allowed=("wait", "wait_s"))
+            if s["wait"] not in wnames:
+                raise r.error(f"{sf}.wait", f"no waiting set {s['wait']!r} in 'waiting_sets' "
+                                            f"(defined: {sorted(wnames)})")
+            wait_s = None
+            if "wait_s" in s:
+                wait_s = r.number(s["wait_s"], f"{sf}.wait_s", minimum=0.0, exclusive=True)
+            steps.append(WaitStep(waiting_set=s["wait"], wait_s=wait_s, field=f"{sf}.wait"))
+    # JuPedSim gives a stage one transition per journey, so a shared queue or waiting set can
+    # appear once per journey period (back_and_forth walks the inner steps twice).
+    period = steps + list(reversed(steps[1:-1])) if kind == "back_and_forth" else steps
+    used: dict[str, str] = {}
+    for s in period:
+        key = s.queue if isinstance(s, QueueStep) else (
+            s.waiting_set if isinstance(s, WaitStep) else None)
+        if key is None:
+            continue
+        if key in used:
+            hint = (" (back_and_forth walks the inner steps twice: put queues and waits at its "
+                    "ends)" if kind == "back_and_forth" else "")
+            raise r.error(s.field, f"{key!r} appears twice in one journey{hint}; JuPedSim "
+                                   f"allows one transition per stage and journey")
+        used[key] = s.field
+    if kind == "path" and not isinstance(steps[-1], WaypointStep):
+        raise r.error(f"{f}.steps[{len(steps) - 1}]", "a 'path' journey must end at a waypoint "
+                                                       "(where its agents leave the scene)")
+    return Journey(kind=kind, steps=tuple(steps))
+
+
+def _first_point(step: Step, queues, waiting_sets) -> Point:
+    if isinstance(step, WaypointStep):
+        return step.point
+    if isinstance(step, QueueStep):
+        return next(q for q in queues if q.name == step.queue).positions[-1]
+    return next(w for w in waiting_sets if w.name == step.waiting_set).positions[0]
+
+
+# ---------------------------------------------------------------------- helpers
+class _Reader:
+    """Typed access to the parsed YAML with the file and field path in every error."""
+
+    def __init__(self, source: str, places: Mapping[str, Any] | None) -> None:
+        self.source = source
+        self.places = places
+
+    def error(self, f: str, msg: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {f or '<top level>'}: {msg}")
+
+    def mapping(self, value, f: str, *, allowed, required=()) -> dict:
+        if not isinstance(value, dict):
+            raise self.error(f, f"must be a mapping, got {type(value).__name__} {value!r}")
+        for k in value:
+            if k not in allowed:
+                raise self.error(f"{f}.{k}" if f else str(k),
+                                 f"unknown key {k!r} (allowed: {', '.join(allowed)})")
+        for k in required:
+            if k not in value:
+                raise self.error(f, f"missing required key {k!r}")
+        return value
+
+    def named(self, value, f: str) -> dict:
+        if not isinstance(value, dict):
+            raise self.error(f, f"must be a mapping of name -> definition, got {value!r}")
+        for k in value:
+            if not isinstance(k, str) or not k:
+                raise self.error(f, f"names must be non-empty strings, got {k!r}")
+        return value
+
+    def number(self, value, f: str, *, minimum: float | None = None,
+               exclusive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(f, f"must be a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise self.error(f, f"must be finite, got {value!r}")
+        if minimum is not None and (v <= minimum if exclusive else v < minimum):
+            raise self.error(f, f"must be {'>' if exclusive else '>='} {minimum}, got {value!r}")
+        return v
+
+    def point(self, value, f: str) -> Point:
+        if isinstance(value, str):
+            if self.places is None:
+                raise self.error(f, f"place {value!r} given by name, but no places are known "
+                                    f"(pass places=, or keep the scene in <site>/scenes/)")
+            if value not in self.places:
+                raise self.error(f, f"unknown place {value!r} (known: "
+                                    f"{', '.join(sorted(self.places))})")
+            p = self.places[value]
+            return (float(p.x), float(p.y)) if hasattr(p, "x") else (float(p[0]), float(p[1]))
+        if isinstance(value, (list, tuple)) and len(value) == 2:
+            return (self.number(value[0], f"{f}[0]"), self.number(value[1], f"{f}[1]"))
+        raise self.error(f, f"a point is a place name or [x, y] in metres, got {value!r}")
+
+    def points(self, value, f: str) -> tuple[Point, ...]:
+        if not isinstance(value, list) or not value:
+            raise self.error(f, f"must be a non-empty list of points, got {value!r}")
+        return tuple(self.point(v, f"{f}[{k}]") for k, v in enumerate(value))
+
+
+def _walkable_geometry(geometry):
+    """The shapely geometry of a walkable area given as shapely or as a SiteGeometry."""
+    geom = getattr(geometry, "walkable", geometry)
+    if not hasattr(geom, "geom_type") or geom.geom_type not in ("Polygon", "MultiPolygon"):
+        raise ConfigError(
+            f"the walkable area must be a shapely Polygon/MultiPolygon or have .walkable, got "
+            f"{type(geometry).__name__}"
+        )
+    return geom
+
+
+def _site_dir_of(path: Path) -> Path | None:
+    parent = path.resolve().parent
+    return parent.parent if parent.name == "scenes" else None
+
+
+def _load_site_places(path: Path) -> Mapping[str, Any]:
+    from egomod.maps import load_places  # site maps are optional for plain [x, y] scenes
+
+    return load_places(path)
+
+
+def _load_site_geometry(site: Path):
+    from egomod.maps import SiteGeometry
+
+    return SiteGeometry.load(site)
+
+
+def list_scenes(site: str | os.PathLike) -> list[Path]:
+    """The scene files of a site (name or folder), sorted: ``<site>/scenes/*.yaml``."""
+    from egomod.paths import resolve_site
+
+    return sorted((resolve_site(site) / "scenes").glob("*.yaml"))
