@@ -355,7 +355,16 @@ def egocentric_detections(
     times, positions = frames_from_tracks(tracks)
     robot_times = np.asarray(robot_times, dtype=np.float64)
     poses = np.asarray(robot_xy_yaw, dtype=np.float64).reshape(-1, 3)
-    idx = np.clip(np.searchsorted(times, robot_times), 0, len(times) - 1)
+    if len(robot_times) != len(poses):
+        raise InvalidArgumentError(
+            f"got {len(robot_times)} robot times but {len(poses)} robot poses"
+        )
+    # The nearest recorded frame of each robot time; a frame is used at most once.
+    hi = np.clip(np.searchsorted(times, robot_times), 1, max(len(times) - 1, 1))
+    lo = hi - 1
+    idx = np.where(np.abs(times[hi] - robot_times) < np.abs(times[lo] - robot_times), hi, lo)
+    idx, first = np.unique(idx, return_index=True)
+    poses = poses[first]
     observed = []
     for k, (x, y, yaw) in zip(idx.tolist(), poses.tolist(), strict=True):
         cam = SensorModel("robot", x, y, yaw, hfov=hfov, max_range=max_range,
