@@ -4,6 +4,8 @@ Sub-commands (one module does the work for each; this file only parses and repor
 
     egomod mod build --trajectories FILE --resolution 0.3 --out mod.npz [--plot mod.png]
     egomod mod info FILE.npz [--plot mod.png]
+    egomod simulate --site hospital --out data/hospital [--scenes ...] [--seed S] [--workers N]
+    egomod simulate --preview --site office --out ep.rrd
 
 Errors of the package (:class:`~egomod.errors.EgoModError`) and bad arguments are reported as
 one line on stderr, ``egomod: error: ...``, with exit status 2 — never a traceback.
@@ -71,6 +73,29 @@ def build_parser() -> argparse.ArgumentParser:
     i = msub.add_parser("info", help="print the summary of a MoD file")
     i.add_argument("file", type=Path, metavar="MOD.npz")
     i.add_argument("--plot", type=Path, metavar="PNG")
+
+    s = sub.add_parser(
+        "simulate",
+        help="generate the training set of a site (or preview one episode in rerun)",
+        description="Simulate crowds (JuPedSim) and the robot, render egocentric clips and "
+        "write a sharded dataset with future-MoD targets. Re-running the same command on the "
+        "same folder resumes an interrupted run.",
+    )
+    s.add_argument("--site", default=None,
+                   help="site name or folder (default: the config's, else hospital)")
+    s.add_argument("--out", required=True, type=Path,
+                   help="dataset folder (or the .rrd file with --preview)")
+    s.add_argument("--scenes", nargs="+", metavar="SCENE", help="scene names (default: all)")
+    s.add_argument("--seed", type=int, default=None, help="master seed (default 0)")
+    s.add_argument("--workers", type=int, default=1, help="scenes in parallel (default 1)")
+    s.add_argument("--clips-per-scene", type=int, default=None, metavar="K")
+    s.add_argument("--config", type=Path, metavar="YAML",
+                   help="a DatasetConfig YAML; command-line options override it")
+    s.add_argument("--preview", action="store_true",
+                   help="log one episode (top-down crowd and robot, camera frames) to rerun")
+    s.add_argument("--duration", type=_positive_float, default=30.0, metavar="S",
+                   help="preview length in simulated seconds (default 30)")
+    s.add_argument("--route", help="robot route of the preview (default: the first)")
     return p
 
 
@@ -135,7 +160,50 @@ def _plot(mod, path: Path, occupied, title: str) -> None:
     print(f"plotted     {path}")
 
 
-COMMANDS = {("mod", "build"): _cmd_mod_build, ("mod", "info"): _cmd_mod_info}
+def _cmd_simulate(args) -> int:
+    if args.preview:
+        from egomod.sim.preview import make_episode
+        from egomod.viz import save_episode_rrd
+
+        scene = args.scenes[0] if args.scenes else None
+        ep = make_episode(args.site or "office", scene=scene, route=args.route,
+                          duration_s=args.duration,
+                          seed=args.seed or 0)
+        save_episode_rrd(args.out, ep)
+        print(f"wrote {args.out}: {ep.site} / {ep.scene}, robot on {ep.route}, "
+              f"{len(ep.times)} frames over {args.duration:g} s (open with: rerun {args.out})")
+        return 0
+    from egomod.sim.dataset import DatasetConfig, generate
+
+    cfg = DatasetConfig.from_yaml(args.config).to_dict() if args.config else {}
+    cfg["site"] = args.site or cfg.get("site") or "hospital"
+    if args.scenes:
+        cfg["scenes"] = args.scenes
+    if args.seed is not None:
+        cfg["seed"] = args.seed
+    if args.clips_per_scene is not None:
+        cfg["clips_per_scene"] = args.clips_per_scene
+    if args.workers < 1:
+        raise InvalidArgumentError(f"--workers must be >= 1, got {args.workers}")
+    config = DatasetConfig.from_dict(cfg)
+    man = generate(config, args.out, workers=args.workers, progress=True)
+    print(f"wrote {args.out}: {man['samples']} samples over {len(man['scenes'])} scenes "
+          f"in {man['generation_seconds']:.0f} s (this run and any it resumed)")
+    stats = man["split_statistics"]
+    print(f"{'scene':28s} {'samples':>7s} {'flow std':>9s} {'mean corr':>9s}")
+    for name in man["scenes"]:
+        st = stats[name]
+        mark = "  <- held-out test scene" if name == man["test_scene"] else ""
+        print(f"{name:28s} {man['shards'][name]['samples']:7d} {st['flow_std']:9.3f} "
+              f"{st['mean_corr']:9.3f}{mark}")
+    return 0
+
+
+COMMANDS = {
+    ("mod", "build"): _cmd_mod_build,
+    ("mod", "info"): _cmd_mod_info,
+    ("simulate", None): _cmd_simulate,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -99,3 +99,64 @@ def save_figure(fig, path: str | os.PathLike, *, dpi: int = 110) -> Path:
         fig.savefig(fh, format="png", dpi=dpi)
     plt.close(fig)
     return path
+
+
+# ---------------------------------------------------------------------- rerun
+def save_episode_rrd(path: str | os.PathLike, episode, *, application_id: str = "egomod") -> Path:
+    """Log an :class:`~egomod.sim.preview.Episode` to a ``.rrd`` file (atomically).
+
+    Entity tree: ``world/map/occupancy`` (static), ``world/agents`` (points coloured per
+    agent), ``world/robot`` (position and heading arrow), ``world/robot/fov`` (the field of
+    view as an image), ``camera/rgb`` (the egocentric frame), all on the ``sim_time``
+    timeline.
+    """
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    from egomod.sim.camera import yaw_from_pose
+    from egomod.sim.render import agent_colours
+
+    g = episode.grid
+    xmin, ymin, xmax, ymax = g.bounds
+    bp = rrb.Blueprint(rrb.Horizontal(
+        # origin "/" so that the y-mirror on /world applies inside the view
+        rrb.Spatial2DView(name=f"{episode.site} / {episode.scene} (top-down)", origin="/",
+                          contents=["+ /world", "+ /world/**"],
+                          visual_bounds=rrb.VisualBounds2D(x_range=[xmin, xmax],
+                                                           y_range=[-ymax, -ymin])),
+        rrb.Spatial2DView(name=f"robot camera on {episode.route}", origin="/camera"),
+        column_shares=[3, 2]), collapse_panels=True)
+    rec = rr.RecordingStream(application_id)
+    stream = rec.binary_stream()
+    rec.send_blueprint(bp)
+    # rerun's 2-D views put +y down; mirror the world so the map reads with y up.
+    rec.log("world", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+    grid_tf = rr.Transform3D(translation=[g.origin[0], g.origin[1], 0.0],
+                             scale=[g.resolution, g.resolution, 1.0])
+    occ = np.where(episode.occupied[..., None], 60, 235).astype(np.uint8).repeat(3, axis=-1)
+    rec.log("world/map/occupancy", grid_tf, static=True)
+    rec.log("world/map/occupancy", rr.Image(occ, draw_order=-10.0), static=True)
+    rec.log("world/robot/fov", grid_tf, static=True)
+    for k, t in enumerate(episode.times):
+        rec.set_time("sim_time", duration=float(t))
+        ids, xy = episode.agents[k]
+        rec.log("world/agents", rr.Points2D(xy, radii=0.25, colors=agent_colours(ids),
+                                            labels=[str(i) for i in ids], draw_order=5.0))
+        pose = episode.poses[k]
+        yaw = float(yaw_from_pose(pose))
+        rec.log("world/robot", rr.Points2D([pose[:2]], radii=0.3, colors=(20, 20, 20),
+                                           draw_order=6.0))
+        rec.log("world/robot/heading", rr.Arrows2D(origins=[pose[:2]],
+                                                   vectors=[[np.cos(yaw), np.sin(yaw)]],
+                                                   colors=(220, 30, 30), draw_order=7.0))
+        fov = np.zeros((*g.shape, 4), dtype=np.uint8)
+        fov[episode.fov[k]] = (255, 200, 0, 90)
+        rec.log("world/robot/fov", rr.Image(fov, draw_order=-5.0))
+        rec.log("camera/rgb", rr.Image(episode.frames[k]))
+    rec.flush()
+    data = stream.read()
+    rec.disconnect()
+    path = Path(path)
+    with atomic_write(path) as fh:
+        fh.write(data)
+    return path

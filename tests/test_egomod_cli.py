@@ -65,3 +65,34 @@ def test_cli_subprocess_has_no_traceback(tmp_path):
     assert "Traceback" not in r.stderr
     assert r.stderr.strip() == f"egomod: error: {bad}:1: expected 4 columns (frame id x y) or 5 " \
                                f"(frame id label x y), got 3"
+
+
+def test_simulate_cli_tiny_and_resume_message(tmp_path, capsys):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text("site: office\nclips_per_scene: 2\nclip_stride_s: 1.0\nhorizons_s: [3, 4]\n"
+                   "warmup_s: 1.0\ncamera: {width_px: 16, height_px: 16}\n")
+    out = tmp_path / "ds"
+    args = ["simulate", "--config", str(cfg), "--scenes", "office_base", "office_fast",
+            "--out", str(out)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "4 samples over 2 scenes" in text and "held-out test scene" in text
+    assert "flow std" in text and "office_fast" in text
+    # unknown key in the config: one line, exit 2
+    cfg.write_text("site: office\nfps: 3\n")
+    assert main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert "unknown key(s) ['fps']" in capsys.readouterr().err
+    # a non-empty folder without a manifest
+    assert main(["simulate", "--site", "office", "--out", str(tmp_path)]) == 2
+    assert "no manifest.json" in capsys.readouterr().err
+
+
+def test_simulate_preview_writes_a_readable_rrd(tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "ep.rrd"
+    assert main(["simulate", "--preview", "--site", "office", "--duration", "2",
+                 "--out", str(out)]) == 0
+    assert "11 frames" in capsys.readouterr().out
+    entities = {str(c.entity_path) for c in RrdReader(str(out)).stream().to_chunks()}
+    assert {"/world/map/occupancy", "/world/agents", "/world/robot", "/camera/rgb"} <= entities

@@ -1,0 +1,595 @@
+"""The EgoMoD training set: egocentric clips, poses and future MoD targets, in shards.
+
+One **sample** (paper §III-C, §V-C) is
+
+* ``frames``: ``F = 8`` RGB frames ``(F, H, W, 3)`` uint8 over the clip interval ``n``
+  (default 2 s), frame ``k`` at ``t0 + n·(k + 1)/F``, so the last frame is at the clip's end
+  ``t_end = t0 + n``;
+* ``pose``: the robot pose at ``t_end``, the paper's 7-vector ``(x, y, z, qx, qy, qz, qw)``;
+* ``hist_<T>``: the target MoD histograms ``(rows, cols, B)`` for every horizon ``T``
+  (default 10 s and 20 s), accumulated from the privileged detections with
+  ``t_end < t ≤ t_end + T`` (``n ≪ T``: the network forecasts, it does not copy);
+* ``fov``: the robot's field-of-view mask ``(rows, cols)`` at ``t_end`` (the paper's "local
+  observability" crop);
+* ``ego``: the egocentric detections ``(t, x, y, α)`` of the clip (Local-StefMap's input).
+
+A dataset directory holds one shard per scene (``shard_<scene>.npz``, written atomically)
+and ``manifest.json`` (site, scenes, seed, resolved config, git SHA, shard list with sample
+counts and SHA-256, per-scene OOD statistics, the held-out test scene and the normalisation
+constants). Generation is resumable: a killed run keeps every finished shard; running the
+same command again verifies them against the manifest and generates only what is missing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egomod.errors import ConfigError, DatasetError
+from egomod.io import atomic_write, git_sha
+from egomod.mod import DEFAULT_BINS, MapOfDynamics
+
+MANIFEST = "manifest.json"
+FORMAT = "egomod.dataset"
+VERSION = 1
+
+
+# ---------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Everything that determines a dataset (saved, resolved, in its manifest).
+
+    Attributes
+    ----------
+    site : str
+        Site name or folder (``maps/<site>``).
+    scenes : tuple of str
+        Scene names (file stems in ``maps/<site>/scenes``); empty = all scenes of the site.
+    seed : int
+        Master seed; scene ``k`` is simulated with ``seed + k`` and its robot starts are drawn
+        from ``numpy.random.default_rng([seed, k])``.
+    clips_per_scene : int
+        Samples per scene.
+    clip_stride_s : float
+        Time between the starts of consecutive clips of one scene [s].
+    clip_frames : int
+        Frames per clip ``F`` (the paper's 8).
+    clip_duration_s : float
+        The clip interval ``n`` [s].
+    horizons_s : tuple of float
+        Target horizons ``T`` [s] (the paper's 10 and 20).
+    bins : int
+        Direction bins ``B``.
+    resolution : float
+        Target grid cell [m] (the paper's 0.30 m); the grid is the site raster's.
+    robot_speed : float
+        Robot speed along its routes [m/s].
+    camera : dict
+        Overrides of the site's :class:`egomod.sim.camera.CameraConfig` (its ``camera.yaml``),
+        e.g. ``{"width_px": 64, "height_px": 64}``.
+    warmup_s : float or None
+        Crowd warm-up before the first clip [s]; None = the scene's own.
+    ego_p_detect, ego_noise_std : float
+        Detection probability and position noise [m] of the robot's own person detector.
+    """
+
+    site: str = "hospital"
+    scenes: tuple[str, ...] = ()
+    seed: int = 0
+    clips_per_scene: int = 185
+    clip_stride_s: float = 1.5
+    clip_frames: int = 8
+    clip_duration_s: float = 2.0
+    horizons_s: tuple[float, ...] = (10.0, 20.0)
+    bins: int = DEFAULT_BINS
+    resolution: float = 0.3
+    robot_speed: float = 0.8
+    camera: dict = field(default_factory=dict)
+    warmup_s: float | None = None
+    ego_p_detect: float = 0.9
+    ego_noise_std: float = 0.1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scenes", tuple(str(s) for s in self.scenes))
+        object.__setattr__(self, "horizons_s", tuple(float(h) for h in self.horizons_s))
+        object.__setattr__(self, "camera", dict(self.camera))
+        positive = {
+            "clips_per_scene": self.clips_per_scene,
+            "clip_stride_s": self.clip_stride_s,
+            "clip_frames": self.clip_frames,
+            "clip_duration_s": self.clip_duration_s,
+            "resolution": self.resolution,
+            "robot_speed": self.robot_speed,
+        }
+        for key, v in positive.items():
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"dataset config: {key} must be > 0, got {v!r}")
+        if self.clip_frames < 2:
+            raise ConfigError(f"dataset config: clip_frames must be >= 2, got {self.clip_frames}")
+        if not self.horizons_s or any(not (h > self.clip_duration_s) for h in self.horizons_s):
+            raise ConfigError(
+                f"dataset config: horizons_s {self.horizons_s} must be non-empty and each longer "
+                f"than the clip ({self.clip_duration_s} s): the targets forecast, n << T"
+            )
+        if not (0 <= self.ego_p_detect <= 1) or self.ego_noise_std < 0:
+            raise ConfigError("dataset config: ego_p_detect must be in [0, 1], ego_noise_std >= 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["scenes"] = list(self.scenes)
+        d["horizons_s"] = list(self.horizons_s)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], *, where: str = "dataset config") -> DatasetConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(known)})")
+        return cls(**d)
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike) -> DatasetConfig:
+        import yaml
+
+        path = Path(path)
+        try:
+            d = yaml.safe_load(path.read_text()) or {}
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: no such config file") from None
+        if not isinstance(d, dict):
+            raise ConfigError(f"{path}: a dataset config must be a mapping")
+        return cls.from_dict(d, where=str(path))
+
+    def horizon_key(self, h: float) -> str:
+        """The array name of a horizon's targets, e.g. ``hist_10`` for 10 s."""
+        return f"hist_{h:g}".replace(".", "p")
+
+
+# ---------------------------------------------------------------------- helpers
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def positions_at(tracks: np.ndarray, record_dt: float, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Agent ids and positions at time ``t`` [s], linearly interpolated between records.
+
+    Agents present in both neighbouring records are interpolated; an agent present in only
+    one of them (it entered or left in between) is taken from the nearer one.
+
+    Returns
+    -------
+    ids : ndarray of int64, shape (A,)
+    xy : ndarray of float64, shape (A, 2)
+    """
+    times = tracks[:, 0]
+    t_lo = times[0] + math.floor((t - times[0]) / record_dt + 1e-9) * record_dt
+    lo = tracks[np.abs(times - t_lo) < 1e-6]
+    hi = tracks[np.abs(times - (t_lo + record_dt)) < 1e-6]
+    w = (t - t_lo) / record_dt
+    if w < 1e-9 or len(hi) == 0:
+        return lo[:, 1].astype(np.int64), lo[:, 2:4].copy()
+    ids_lo, ids_hi = lo[:, 1], hi[:, 1]
+    common, ia, ib = np.intersect1d(ids_lo, ids_hi, return_indices=True)
+    xy = (1 - w) * lo[ia, 2:4] + w * hi[ib, 2:4]
+    near = lo if w < 0.5 else hi
+    only = near[~np.isin(near[:, 1], common)]
+    ids = np.concatenate([common, only[:, 1]]).astype(np.int64)
+    return ids, np.concatenate([xy, only[:, 2:4]])
+
+
+def window_mod(detections: np.ndarray, t_start: float, t_stop: float, *, grid,
+               bins: int = DEFAULT_BINS) -> MapOfDynamics:
+    """The MoD of the detections ``(t, x, y, α)`` with ``t_start < t ≤ t_stop``.
+
+    ``detections`` must be sorted by time (as :func:`~egomod.sim.detections.
+    privileged_detections` returns them). This is the paper's supervision: accumulate the
+    next ``T`` seconds after the clip.
+    """
+    t = detections[:, 0]
+    d = detections[np.searchsorted(t, t_start, side="right"):
+                   np.searchsorted(t, t_stop, side="right")]
+    return MapOfDynamics.from_detections(
+        d[:, 1], d[:, 2], d[:, 3], grid=grid, bins=bins,
+        metadata={"source": "privileged detections", "time_window": [t_start, t_stop],
+                  "horizon_s": t_stop - t_start})
+
+
+def split_statistics(flows: np.ndarray) -> dict[str, float]:
+    """The paper's out-of-distribution statistics of one scene's GT flow maps.
+
+    Parameters
+    ----------
+    flows : ndarray, shape (K, rows, cols)
+        Normalised GT flow maps of the scene's samples (one horizon).
+
+    Returns
+    -------
+    dict
+        ``flow_std``: the per-cell standard deviation across samples, averaged over the cells
+        that see motion in at least one sample; ``mean_corr``: the mean Pearson correlation
+        between each sample's map and the scene's mean map (over the same cells).
+    """
+    flows = np.asarray(flows, dtype=np.float64)
+    active = flows.max(axis=0) > 0
+    if not np.any(active) or len(flows) < 2:
+        return {"flow_std": 0.0, "mean_corr": 1.0}
+    f = flows[:, active]  # (K, C)
+    std = float(f.std(axis=0).mean())
+    mean = f.mean(axis=0)
+    fc = f - f.mean(axis=1, keepdims=True)
+    mc = mean - mean.mean()
+    denom = np.linalg.norm(fc, axis=1) * np.linalg.norm(mc)
+    corr = np.divide(fc @ mc, denom, out=np.zeros(len(f)), where=denom > 0)
+    return {"flow_std": std, "mean_corr": float(corr.mean())}
+
+
+def choose_test_scene(stats: dict[str, dict[str, float]]) -> str:
+    """The held-out scene by the paper's criterion: highest flow std, lowest mean correlation.
+
+    When no scene is best on both, the one with the best sum of the two ranks wins (ties:
+    the higher std).
+    """
+    names = sorted(stats)
+    by_std = sorted(names, key=lambda s: -stats[s]["flow_std"])
+    by_corr = sorted(names, key=lambda s: stats[s]["mean_corr"])
+    if by_std[0] == by_corr[0]:
+        return by_std[0]
+    rank = {s: by_std.index(s) + by_corr.index(s) for s in names}
+    return min(names, key=lambda s: (rank[s], -stats[s]["flow_std"]))
+
+
+# ---------------------------------------------------------------------- one scene
+def generate_scene(
+    config: DatasetConfig, scene_index: int, scene_name: str, *, progress: bool = False
+) -> dict[str, np.ndarray]:
+    """Simulate one scene and build its samples (the unit of work of a shard).
+
+    Returns the shard's arrays (see the module doc); deterministic in
+    ``(config, scene_index)``.
+    """
+    from egomod.maps import Site
+    from egomod.sim.camera import CameraConfig
+    from egomod.sim.crowd import simulate
+    from egomod.sim.detections import egocentric_detections, privileged_detections
+    from egomod.sim.raycast import fov_mask
+    from egomod.sim.render import Renderer, walls_and_solids
+    from egomod.sim.routes import drive, load_routes
+    from egomod.sim.scene import load_scene
+
+    site = Site.load(config.site)
+    geometry = site.geometry
+    grid = site.occupancy.grid
+    if abs(grid.resolution - config.resolution) > 1e-12:
+        grid = geometry.grid(config.resolution)
+    scene = load_scene(site.directory / "scenes" / f"{scene_name}.yaml")
+    routes = list(load_routes(site.directory / "routes.yaml", geometry=geometry).values())
+    camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
+                                     **config.camera})
+    # Full-height walls occlude the view (and detections); furniture is drawn but low.
+    segments, groups, solids = walls_and_solids(geometry)
+    renderer = Renderer(segments, groups, camera, solids=solids)
+
+    n, nf = config.clip_duration_s, config.clip_frames
+    horizon = max(config.horizons_s)
+    duration = (config.clips_per_scene - 1) * config.clip_stride_s + n + horizon + 0.5
+    traj = simulate(scene, geometry, duration_s=duration, seed=config.seed + scene_index,
+                    warmup_s=config.warmup_s, progress=progress)
+    data = traj.data
+    t_first = float(data[0, 0])
+    detections = privileged_detections(data)  # (D, 4) t, x, y, α sorted by t; no ids used
+
+    rng = np.random.default_rng([config.seed, scene_index])
+    k_clips = config.clips_per_scene
+    frames = np.zeros((k_clips, nf, camera.height_px, camera.width_px, 3), dtype=np.uint8)
+    poses = np.zeros((k_clips, 7), dtype=np.float32)
+    t_end = np.zeros(k_clips)
+    route_idx = np.zeros(k_clips, dtype=np.int16)
+    hists = {h: np.zeros((k_clips, *grid.shape, config.bins), dtype=np.uint16)
+             for h in config.horizons_s}
+    fov = np.zeros((k_clips, *grid.shape), dtype=bool)
+    ego_rows, ego_offsets = [], [0]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=k_clips, desc=f"clips {scene_name}", unit="clip", leave=False)
+    for k in range(k_clips):
+        t0 = t_first + k * config.clip_stride_s
+        r = int(rng.integers(len(routes)))
+        route = routes[r]
+        offset = float(rng.uniform(0.0, route.length_m))
+        t_frames = t0 + n * (np.arange(nf) + 1) / nf
+        # Drive the route from `offset` over the clip; sample the robot at the frame times.
+        t_drive, pose_drive = drive(route, speed=config.robot_speed, dt=n / nf, loop=True,
+                                    start_offset_m=offset, duration_s=n)
+        clip_poses = pose_drive[1 : nf + 1]  # (F, 7): pose k at t0 + n·(k+1)/F
+        for f in range(nf):
+            ids, xy = positions_at(data, traj.record_dt, float(t_frames[f]))
+            frames[k, f] = renderer.render(clip_poses[f], xy, ids)
+        poses[k] = clip_poses[-1]
+        t_end[k] = t_frames[-1]
+        route_idx[k] = r
+        fov[k] = fov_mask(grid, clip_poses[-1], camera, segments)
+        for h in config.horizons_s:
+            mod = window_mod(detections, t_end[k], t_end[k] + h, grid=grid, bins=config.bins)
+            hists[h][k] = mod.histograms.astype(np.uint16)
+        # The robot's own detections during the clip, at the crowd's record times.
+        rec_t = np.arange(math.ceil((t0 - t_first) / traj.record_dt - 1e-9),
+                          math.floor((t_end[k] - t_first) / traj.record_dt + 1e-9) + 1)
+        rec_t = t_first + rec_t * traj.record_dt
+        xyyaw = np.array([_interp_pose(t_frames, clip_poses, t) for t in rec_t])
+        window = data[(data[:, 0] >= rec_t[0] - 1e-6) & (data[:, 0] <= rec_t[-1] + 1e-6)]
+        ego = egocentric_detections(
+            window, rec_t, xyyaw, segments, hfov=camera.hfov_rad, max_range=camera.max_range_m,
+            seed=int(rng.integers(2**31)), p_detect=config.ego_p_detect,
+            noise_std=config.ego_noise_std,
+        ) if len(window) else np.zeros((0, 4))
+        ego_rows.append(ego.astype(np.float32))
+        ego_offsets.append(ego_offsets[-1] + len(ego))
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        bar.close()
+    out = {
+        "frames": frames,
+        "poses": poses,
+        "t_end": t_end,
+        "route": route_idx,
+        "fov": fov,
+        "ego": np.concatenate(ego_rows) if ego_rows else np.zeros((0, 4), np.float32),
+        "ego_offsets": np.asarray(ego_offsets, dtype=np.int64),
+    }
+    for h in config.horizons_s:
+        out[config.horizon_key(h)] = hists[h]
+    out["_grid"] = np.array(json.dumps(grid.to_dict()))
+    out["_sim"] = np.array(json.dumps(traj.metadata))
+    return out
+
+
+def _interp_pose(t_frames: np.ndarray, poses: np.ndarray, t: float) -> tuple[float, float, float]:
+    """``(x, y, yaw)`` of the robot at time ``t`` from the clip's frame poses (nearest yaw)."""
+    from egomod.sim.camera import yaw_from_pose
+
+    k = int(np.clip(np.searchsorted(t_frames, t), 0, len(t_frames) - 1))
+    x = float(np.interp(t, t_frames, poses[:, 0]))
+    y = float(np.interp(t, t_frames, poses[:, 1]))
+    return x, y, float(yaw_from_pose(poses[k]))
+
+
+# ---------------------------------------------------------------------- the directory
+def _check_output_dir(out: Path, config: DatasetConfig) -> dict | None:
+    """The manifest to resume from, None for a fresh directory; errors for anything else."""
+    man = out / MANIFEST
+    if man.is_file():
+        try:
+            manifest = json.loads(man.read_text())
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{man}: corrupt manifest ({exc})") from exc
+        if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
+            raise DatasetError(f"{man}: not an egomod dataset manifest of version {VERSION}")
+        old = manifest.get("config", {})
+        new = config.to_dict()
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        if diff:
+            k = diff[0]
+            raise DatasetError(
+                f"{out}: holds a dataset made with another config ({k}: {old.get(k)!r} there, "
+                f"{new.get(k)!r} now); use another --out or the same settings to resume"
+            )
+        return manifest
+    if out.exists() and any(p for p in out.iterdir() if not p.name.startswith(".")):
+        raise DatasetError(
+            f"{out}: not empty and has no {MANIFEST} (not a dataset, or a partial copy); "
+            "choose an empty or new folder"
+        )
+    return None
+
+
+def _write_manifest(out: Path, manifest: dict) -> None:
+    with atomic_write(out / MANIFEST, "w") as fh:
+        json.dump(manifest, fh, indent=1)
+        fh.write("\n")
+
+
+def generate(
+    config: DatasetConfig,
+    out: str | os.PathLike,
+    *,
+    workers: int = 1,
+    progress: bool = True,
+    on_shard=None,
+) -> dict:
+    """Generate (or resume) a dataset in ``out``; returns the final manifest.
+
+    Parameters
+    ----------
+    config
+        What to generate.
+    out
+        Output folder: new, empty, or one holding a manifest of the *same* config (resume).
+    workers
+        Scenes simulated in parallel processes.
+    progress
+        Show a progress bar over scenes.
+    on_shard
+        Optional callback ``on_shard(scene_name)`` after each shard lands (tests use it to
+        interrupt a run).
+    """
+    from egomod.maps import Site
+    from egomod.sim.scene import list_scenes
+
+    out = Path(out)
+    site = Site.load(config.site)
+    available = [p.stem for p in list_scenes(site.directory)]
+    scenes = list(config.scenes) or available
+    unknown = [s for s in scenes if s not in available]
+    if unknown:
+        raise ConfigError(f"unknown scene(s) {unknown} for site {config.site!r}: {available}")
+    manifest = _check_output_dir(out, config)
+    out.mkdir(parents=True, exist_ok=True)
+    if manifest is None:
+        manifest = {
+            "format": FORMAT,
+            "version": VERSION,
+            "site": config.site,
+            "scenes": scenes,
+            "seed": config.seed,
+            "config": config.to_dict(),
+            "git_sha": git_sha(),
+            "shards": {},
+            "complete": False,
+        }
+        _write_manifest(out, manifest)
+    # Verify the shards a previous run finished; regenerate any that are missing or corrupt.
+    for name, entry in list(manifest["shards"].items()):
+        path = out / entry["file"]
+        if not path.is_file() or _sha256(path) != entry["sha256"]:
+            del manifest["shards"][name]
+    todo = [(scenes.index(s), s) for s in scenes if s not in manifest["shards"]]
+    t_start = time.perf_counter()
+
+    def land(scene_name: str, arrays: dict, seconds: float) -> None:
+        path = out / f"shard_{scene_name}.npz"
+        with atomic_write(path) as fh:
+            np.savez_compressed(fh, **arrays)
+        manifest["shards"][scene_name] = {
+            "file": path.name,
+            "samples": int(len(arrays["poses"])),
+            "sha256": _sha256(path),
+            "seconds": round(seconds, 2),
+        }
+        _write_manifest(out, manifest)
+        if on_shard is not None:
+            on_shard(scene_name)
+
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(scenes), initial=len(scenes) - len(todo), desc="scenes",
+                   unit="scene")
+    if workers > 1 and len(todo) > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = {pool.submit(_timed_scene, config, k, s): s for k, s in todo}
+            for fut in as_completed(futs):
+                arrays, seconds = fut.result()
+                land(futs[fut], arrays, seconds)
+                if bar is not None:
+                    bar.update()
+    else:
+        for k, s in todo:
+            arrays, seconds = _timed_scene(config, k, s)
+            land(s, arrays, seconds)
+            if bar is not None:
+                bar.update()
+    if bar is not None:
+        bar.close()
+    manifest["generation_seconds"] = round(
+        manifest.get("generation_seconds", 0.0) + time.perf_counter() - t_start, 2)
+    _finalise(out, manifest, config)
+    return manifest
+
+
+def _timed_scene(config: DatasetConfig, k: int, name: str) -> tuple[dict, float]:
+    t = time.perf_counter()
+    arrays = generate_scene(config, k, name)
+    return arrays, time.perf_counter() - t
+
+
+def _finalise(out: Path, manifest: dict, config: DatasetConfig) -> None:
+    """Split statistics, the held-out scene and the normalisation constants."""
+    h0 = config.horizons_s[0]
+    flows, stats = {}, {}
+    for name in manifest["scenes"]:
+        with np.load(out / manifest["shards"][name]["file"]) as z:
+            flows[name] = z[config.horizon_key(h0)].sum(axis=-1).astype(np.float64)
+    scale = max(float(np.percentile(np.concatenate([f[f > 0] for f in flows.values()]), 99))
+                if any(np.any(f > 0) for f in flows.values()) else 1.0, 1.0)
+    for name, f in flows.items():
+        stats[name] = split_statistics(np.clip(f / scale, 0, 1))
+    test = choose_test_scene(stats) if len(stats) > 1 else None
+    # Normalisation from the training scenes only: the held-out scene stays unseen.
+    norm = {"entropy_scale": math.log(config.bins), "flow_scale": {}}
+    for h in config.horizons_s:
+        vals = []
+        for name in manifest["scenes"]:
+            if name == test:
+                continue
+            with np.load(out / manifest["shards"][name]["file"]) as z:
+                f = z[config.horizon_key(h)].sum(axis=-1)
+            vals.append(f[f > 0])
+        v = np.concatenate(vals) if vals else np.zeros(0)
+        norm["flow_scale"][f"{h:g}"] = float(max(np.percentile(v, 99), 1.0)) if v.size else 1.0
+    manifest["split_statistics"] = stats
+    manifest["test_scene"] = test
+    manifest["normalisation"] = norm
+    manifest["samples"] = int(sum(e["samples"] for e in manifest["shards"].values()))
+    manifest["complete"] = True
+    _write_manifest(out, manifest)
+
+
+# ---------------------------------------------------------------------- reading
+class Dataset:
+    """A generated dataset directory, read-only.
+
+    ``Dataset(path)`` checks the manifest; :meth:`load_shard` returns one scene's arrays.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        man = self.path / MANIFEST
+        if not man.is_file():
+            raise DatasetError(f"{self.path}: no {MANIFEST} (not an egomod dataset folder)")
+        try:
+            self.manifest = json.loads(man.read_text())
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{man}: corrupt manifest ({exc})") from exc
+        if self.manifest.get("format") != FORMAT or self.manifest.get("version") != VERSION:
+            raise DatasetError(f"{man}: not an egomod dataset manifest of version {VERSION}")
+        if not self.manifest.get("complete"):
+            raise DatasetError(f"{self.path}: generation did not finish; run it again to resume")
+        self.config = DatasetConfig.from_dict(self.manifest["config"], where=str(man))
+
+    @property
+    def scenes(self) -> list[str]:
+        return list(self.manifest["scenes"])
+
+    @property
+    def test_scene(self) -> str | None:
+        return self.manifest.get("test_scene")
+
+    def load_shard(self, scene: str, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+        """The arrays of one scene's shard (all, or only ``keys``)."""
+        entry = self.manifest["shards"].get(scene)
+        if entry is None:
+            raise DatasetError(f"{self.path}: no shard for scene {scene!r} ({self.scenes})")
+        path = self.path / entry["file"]
+        if not path.is_file():
+            raise DatasetError(f"{path}: shard listed in the manifest is missing")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return {k: z[k] for k in (keys if keys is not None else z.files)}
+        except Exception as exc:  # truncated zip, missing key
+            raise DatasetError(f"{path}: cannot read shard ({exc})") from exc
+
+    def grid(self):
+        from egomod.grid import GridSpec
+
+        first = self.scenes[0]
+        return GridSpec.from_json(str(self.load_shard(first, ["_grid"])["_grid"]))

@@ -1,0 +1,165 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from egomod.errors import ConfigError, DatasetError
+from egomod.grid import GridSpec
+from egomod.sim.dataset import (
+    MANIFEST,
+    Dataset,
+    DatasetConfig,
+    choose_test_scene,
+    generate,
+    positions_at,
+    split_statistics,
+    window_mod,
+)
+from egomod.sim.detections import privileged_detections
+
+TINY = dict(site="office", scenes=("office_base", "office_sparse"), clips_per_scene=3,
+            clip_stride_s=1.0, horizons_s=(3.0, 5.0), warmup_s=2.0,
+            camera={"width_px": 16, "height_px": 16})
+
+
+def test_window_targets_equal_a_hand_count_on_a_scripted_two_agent_scene():
+    # Agent 1 walks east along y = 0.5 at 1 m/s, agent 2 north along x = 2.5 at 0.5 m/s,
+    # both sampled at 10 Hz for 4 s. Grid: 1 m cells over [0, 5) x [0, 5).
+    t = np.round(np.arange(41) * 0.1, 10)
+    a = np.column_stack([t, np.full(41, 1), 0.05 + t, np.full(41, 0.5)])
+    b = np.column_stack([t, np.full(41, 2), np.full(41, 2.5), 0.02 + 0.5 * t])
+    det = privileged_detections(np.concatenate([a, b]), min_displacement=0.02)
+    grid = GridSpec(origin=(0.0, 0.0), resolution=1.0, shape=(5, 5))
+    mod = window_mod(det, 1.0, 3.0, grid=grid)  # frames t in (1.0, 3.0]: 20 frames
+    # Agent 1 is at x = 0.05 + t: t in (1.0, 1.95) -> cell x 1 (9 frames: 1.1 .. 1.9),
+    # t in [1.95, 2.95) -> x 2 (10 frames: 2.0 .. 2.9), t = 3.0 -> x 3 (1 frame). All east.
+    h = mod.histograms
+    assert h[0, 1, 0] == 9 and h[0, 2, 0] == 10 and h[0, 3, 0] == 1
+    # Agent 2 is at y = 0.02 + 0.5 t: all 20 frames in row 0 or 1 of column 2, all north (bin 2)
+    # y < 1 for t < 1.96 -> 9 frames (1.1 .. 1.9); 11 frames (2.0 .. 3.0) in row 1.
+    assert h[0, 2, 2] == 9 and h[1, 2, 2] == 11
+    assert mod.flow.sum() == 40
+    assert mod.metadata["horizon_s"] == 2.0
+
+
+def test_positions_at_interpolates_between_records():
+    tracks = np.array([[0.0, 1, 0.0, 0.0], [0.1, 1, 1.0, 0.0], [0.1, 2, 5.0, 5.0]])
+    ids, xy = positions_at(tracks, 0.1, 0.025)
+    assert ids.tolist() == [1] and np.allclose(xy, [[0.25, 0.0]])
+    ids, xy = positions_at(tracks, 0.1, 0.075)  # agent 2 only in the later record: nearer
+    assert sorted(ids.tolist()) == [1, 2]
+
+
+def test_split_statistics_and_test_scene_choice():
+    rng = np.random.default_rng(0)
+    base = rng.random((4, 4))
+    steady = np.stack([base] * 5)
+    noisy = np.stack([rng.random((4, 4)) for _ in range(5)])
+    s1, s2 = split_statistics(steady), split_statistics(noisy)
+    assert s1["flow_std"] == pytest.approx(0.0) and s1["mean_corr"] == pytest.approx(1.0)
+    assert s2["flow_std"] > 0.1 and s2["mean_corr"] < 0.95
+    assert choose_test_scene({"steady": s1, "noisy": s2}) == "noisy"
+    # disagreeing criteria: the better rank sum wins
+    stats = {"a": {"flow_std": 0.3, "mean_corr": 0.5}, "b": {"flow_std": 0.2, "mean_corr": 0.4},
+             "c": {"flow_std": 0.1, "mean_corr": 0.9}}
+    assert choose_test_scene(stats) == "a"  # ranks a: 0 + 1, b: 1 + 0 -> tie -> higher std
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "office"
+    generate(DatasetConfig(**TINY), out, progress=False)
+    return out
+
+
+def test_dataset_round_trip(tiny_dataset):
+    ds = Dataset(tiny_dataset)
+    assert ds.scenes == ["office_base", "office_sparse"]
+    assert ds.test_scene in ds.scenes
+    man = ds.manifest
+    assert man["samples"] == 6 and man["site"] == "office" and man["config"]["seed"] == 0
+    assert set(man["normalisation"]["flow_scale"]) == {"3", "5"}
+    assert man["normalisation"]["entropy_scale"] == pytest.approx(math.log(8))
+    sh = ds.load_shard("office_base")
+    grid = ds.grid()
+    assert sh["frames"].shape == (3, 8, 16, 16, 3) and sh["frames"].dtype == np.uint8
+    assert sh["poses"].shape == (3, 7)
+    np.testing.assert_allclose(np.linalg.norm(sh["poses"][:, 3:], axis=1), 1.0, atol=1e-6)
+    assert sh["hist_3"].shape == (3, *grid.shape, 8)
+    assert sh["fov"].shape == (3, *grid.shape) and sh["fov"].any()
+    # the 5 s window holds the 3 s window: every count is at least as large
+    assert np.all(sh["hist_5"] >= sh["hist_3"]) and sh["hist_5"].sum() > sh["hist_3"].sum()
+    # clips start 1 s apart and end n = 2 s after their start
+    np.testing.assert_allclose(np.diff(sh["t_end"]), 1.0)
+    off = sh["ego_offsets"]
+    assert off[0] == 0 and off[-1] == len(sh["ego"]) and np.all(np.diff(off) >= 0)
+
+
+def test_same_seed_same_dataset(tiny_dataset, tmp_path):
+    generate(DatasetConfig(**TINY), tmp_path / "again", progress=False)
+    a = json.loads((tiny_dataset / MANIFEST).read_text())
+    b = json.loads((tmp_path / "again" / MANIFEST).read_text())
+    assert {k: v["sha256"] for k, v in a["shards"].items()} == \
+           {k: v["sha256"] for k, v in b["shards"].items()}
+
+
+def test_interrupted_generation_resumes_to_the_same_result(tiny_dataset, tmp_path):
+    out = tmp_path / "killed"
+
+    def kill(scene):
+        raise KeyboardInterrupt  # as if killed right after the first shard landed
+
+    with pytest.raises(KeyboardInterrupt):
+        generate(DatasetConfig(**TINY), out, progress=False, on_shard=kill)
+    partial = json.loads((out / MANIFEST).read_text())
+    assert list(partial["shards"]) == ["office_base"] and not partial["complete"]
+    with pytest.raises(DatasetError, match="did not finish"):
+        Dataset(out)
+    landed = []
+    generate(DatasetConfig(**TINY), out, progress=False, on_shard=landed.append)
+    assert landed == ["office_sparse"]  # only the missing shard was made
+    full = json.loads((out / MANIFEST).read_text())
+    ref = json.loads((tiny_dataset / MANIFEST).read_text())
+    for key in ("samples", "test_scene", "normalisation", "split_statistics"):
+        assert full[key] == ref[key]
+    assert {k: v["sha256"] for k, v in full["shards"].items()} == \
+           {k: v["sha256"] for k, v in ref["shards"].items()}
+
+
+def test_a_corrupt_shard_is_regenerated(tiny_dataset, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_dataset, out)
+    shard = out / "shard_office_sparse.npz"
+    shard.write_bytes(shard.read_bytes()[:1000])  # truncated
+    landed = []
+    generate(DatasetConfig(**TINY), out, progress=False, on_shard=landed.append)
+    assert landed == ["office_sparse"]
+    Dataset(out).load_shard("office_sparse")
+
+
+def test_bad_output_folders(tmp_path):
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("hello")
+    with pytest.raises(DatasetError, match="not empty and has no manifest.json"):
+        generate(DatasetConfig(**TINY), tmp_path / "junk", progress=False)
+    with pytest.raises(DatasetError, match="no manifest.json"):
+        Dataset(tmp_path / "junk")
+    out = tmp_path / "ds"
+    generate(DatasetConfig(**{**TINY, "scenes": ("office_base",)}), out, progress=False)
+    with pytest.raises(DatasetError, match=r"another config \(clips_per_scene: 3 there, 4 now\)"):
+        generate(DatasetConfig(**{**TINY, "scenes": ("office_base",), "clips_per_scene": 4}),
+                 out, progress=False)
+
+
+def test_bad_configs():
+    with pytest.raises(ConfigError, match="unknown key.*'fps'"):
+        DatasetConfig.from_dict({"fps": 3})
+    with pytest.raises(ConfigError, match="n << T"):
+        DatasetConfig(horizons_s=(1.0,), clip_duration_s=2.0)
+    with pytest.raises(ConfigError, match="clips_per_scene"):
+        DatasetConfig(clips_per_scene=0)
+    with pytest.raises(ConfigError, match="unknown scene"):
+        generate(DatasetConfig(site="office", scenes=("nope",)), "/tmp/never", progress=False)
