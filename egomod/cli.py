@@ -6,6 +6,7 @@ Sub-commands (one module does the work for each; this file only parses and repor
     egomod mod info FILE.npz [--plot mod.png]
     egomod simulate --site hospital --out data/hospital [--scenes ...] [--seed S] [--workers N]
     egomod simulate --preview --site office --out ep.rrd
+    egomod cameras --site hospital --scene h01_admissions [--plot cmp.png]
 
 Errors of the package (:class:`~egomod.errors.EgoModError`) and bad arguments are reported as
 one line on stderr, ``egomod: error: ...``, with exit status 2 — never a traceback.
@@ -96,7 +97,67 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=_positive_float, default=30.0, metavar="S",
                    help="preview length in simulated seconds (default 30)")
     s.add_argument("--route", help="robot route of the preview (default: the first)")
+    c = sub.add_parser(
+        "cameras",
+        help="compare a MoD from external cameras with the simulator's (paper §V-B)",
+        description="Simulate a scene, detect people with the site's static cameras "
+        "(cameras.yaml) and compare that MoD with the simulator's by JS divergence, "
+        "Bhattacharyya distance and angular similarity.",
+    )
+    c.add_argument("--site", default="hospital")
+    c.add_argument("--scene", default=None, help="scene name (default: the site's first)")
+    c.add_argument("--duration", type=_positive_float, default=300.0, metavar="S")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--cameras", type=Path, default=None, metavar="YAML",
+                   help="cameras file (default: <site>/cameras.yaml)")
+    c.add_argument("--plot", type=Path, metavar="PNG", help="both MoDs, one row each")
+    c.add_argument("--json", type=Path, metavar="FILE", help="write the scores as JSON")
     return p
+
+
+def _cmd_cameras(args) -> int:
+    import json
+
+    from egomod.io import atomic_write
+    from egomod.sim.detections import camera_experiment
+
+    scene = args.scene
+    if scene is None:
+        from egomod.paths import resolve_site
+        from egomod.sim.scene import list_scenes
+
+        scenes = list_scenes(resolve_site(args.site))
+        if not scenes:
+            raise InvalidArgumentError(f"site {args.site!r} has no scenes")
+        scene = scenes[0].stem
+    exp = camera_experiment(args.site, scene, duration_s=args.duration, seed=args.seed,
+                            cameras_file=args.cameras)
+    sc = exp.scores
+    print(f"{args.site} / {scene}, {args.duration:g} s, seed {args.seed}: cameras see "
+          f"{100 * exp.coverage:.0f} % of the free cells; {exp.cameras.flow.sum():.0f} "
+          f"directed detections from the cameras (2.5 Hz detector), "
+          f"{exp.simulator.flow.sum():.0f} from the simulator (10 Hz)")
+    print(f"{'map':10s} {'JS div':>8s} {'Bhattacharyya':>14s} {'angular sim':>12s}")
+    for name in ("flow", "direction", "entropy"):
+        ang = f"{sc['direction_angular_similarity']:12.2f}" if name == "direction" else \
+            f"{'-':>12s}"
+        print(f"{name:10s} {sc[f'{name}_js']:8.2f} {sc[f'{name}_bhattacharyya']:14.2f} {ang}")
+    if args.json is not None:
+        with atomic_write(args.json, "w") as fh:
+            json.dump({"site": args.site, "scene": scene, "duration_s": args.duration,
+                       "seed": args.seed, "coverage": exp.coverage, **sc}, fh, indent=1)
+    if args.plot is not None:
+        from egomod.maps import OccupancyMap
+        from egomod.paths import resolve_site
+        from egomod.viz import plot_mod_rows, save_figure
+
+        occ = OccupancyMap.load(resolve_site(args.site) / "map.yaml").occupied
+        fig = plot_mod_rows([exp.simulator, exp.cameras],
+                            ["simulator positions", "external cameras"], occupied=occ,
+                            title=f"{args.site} / {scene}: MoD from the simulator vs cameras")
+        save_figure(fig, args.plot)
+        print(f"plotted {args.plot}")
+    return 0
 
 
 def _cmd_mod_build(args) -> int:
@@ -203,6 +264,7 @@ COMMANDS = {
     ("mod", "build"): _cmd_mod_build,
     ("mod", "info"): _cmd_mod_info,
     ("simulate", None): _cmd_simulate,
+    ("cameras", None): _cmd_cameras,
 }
 
 

@@ -30,6 +30,7 @@ def plot_mod(
     occupied: np.ndarray | None = None,
     title: str | None = None,
     max_arrows: int = 1600,
+    axes=None,
 ):
     """A three-panel figure: flow, dominant direction (arrows), entropy.
 
@@ -43,6 +44,8 @@ def plot_mod(
         Figure title (default: the MoD's ``metadata["source"]``).
     max_arrows
         Arrows are drawn on every k-th valid cell so that at most this many appear.
+    axes
+        Three matplotlib axes to draw into (default: a new figure).
 
     Returns
     -------
@@ -53,8 +56,11 @@ def plot_mod(
     ext = g.extent
     aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)
     width = 15.0
-    fig, axes = plt.subplots(1, 3, figsize=(width, max(3.0, width / 3 * aspect + 1.0)),
-                             constrained_layout=True)
+    if axes is None:
+        fig, axes = plt.subplots(1, 3, figsize=(width, max(3.0, width / 3 * aspect + 1.0)),
+                                 constrained_layout=True)
+    else:
+        fig = axes[0].figure
     flow = np.where(mod.valid, mod.flow, np.nan)
     ent = np.where(mod.valid, mod.entropy, np.nan)
     X, Y = g.cell_centers()
@@ -87,7 +93,26 @@ def plot_mod(
     axes[1].set_xlim(ext[0], ext[1])
     axes[1].set_ylim(ext[2], ext[3])
     axes[1].set_title("dominant direction D")
-    fig.suptitle(title if title is not None else f"Map of Dynamics ({mod.metadata.get('source')})")
+    label = title if title is not None else f"Map of Dynamics ({mod.metadata.get('source')})"
+    if len(fig.axes) > 6:  # part of a bigger figure: title the row, not the figure
+        axes[0].set_ylabel(f"{label}\ny [m]")
+    else:
+        fig.suptitle(label)
+    return fig
+
+
+def plot_mod_rows(mods, labels, *, occupied: np.ndarray | None = None, title: str = ""):
+    """One row of :func:`plot_mod` panels per MoD (e.g. ground truth vs a camera pipeline)."""
+    plt = _pyplot()
+    g = mods[0].grid
+    ext = g.extent
+    aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)
+    width = 15.0
+    fig, axes = plt.subplots(len(mods), 3, squeeze=False, constrained_layout=True,
+                             figsize=(width, len(mods) * max(3.0, width / 3 * aspect + 0.6)))
+    for row, mod, label in zip(axes, mods, labels, strict=True):
+        plot_mod(mod, occupied=occupied, title=label, axes=row)
+    fig.suptitle(title)
     return fig
 
 

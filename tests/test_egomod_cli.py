@@ -96,3 +96,17 @@ def test_simulate_preview_writes_a_readable_rrd(tmp_path, capsys):
     assert "11 frames" in capsys.readouterr().out
     entities = {str(c.entity_path) for c in RrdReader(str(out)).stream().to_chunks()}
     assert {"/world/map/occupancy", "/world/agents", "/world/robot", "/camera/rgb"} <= entities
+
+
+def test_cameras_cli(tmp_path, capsys):
+    out = tmp_path / "scores.json"
+    assert main(["cameras", "--site", "hospital", "--scene", "h12_night_shift", "--duration",
+                 "10", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Bhattacharyya" in text and "angular sim" in text
+    import json
+
+    scores = json.loads(out.read_text())
+    assert scores["scene"] == "h12_night_shift" and 0 <= scores["flow_js"] <= 1
+    assert main(["cameras", "--site", "hospital", "--scene", "nope"]) == 2
+    assert "unknown scene 'nope'" in capsys.readouterr().err

@@ -105,3 +105,40 @@ def test_load_cameras_errors(tmp_path):
     p.write_text("cameras:\n  - {name: c1, x: 1, yaw: 0}\n")
     with pytest.raises(ConfigError, match="missing 'y'"):
         load_cameras(p)
+
+
+def test_a_camera_sees_only_its_field_of_view_and_not_through_walls():
+    from egomod.sim.detections import SensorModel, observe
+
+    wall = np.array([[[2.0, -1.0], [2.0, 1.0]]])  # a wall across x = 2 for |y| <= 1
+    cam = SensorModel("c", 0.0, 0.0, 0.0, hfov=math.radians(90), max_range=10.0)
+    pts = np.array([[1.0, 0.0],    # ahead, before the wall: seen
+                    [3.0, 0.0],    # ahead, behind the wall: hidden
+                    [3.0, 2.5],    # 40 degrees left, past the wall's end: seen
+                    [0.0, 3.0],    # 90 degrees left: outside the 90-degree field of view
+                    [-1.0, 0.0],   # behind the camera
+                    [11.0, 5.0]])  # beyond max range
+    assert cam.sees(pts, wall).tolist() == [True, False, True, False, False, False]
+    rng = np.random.default_rng(0)
+    got = observe([SensorModel("c", 0.0, 0.0, 0.0, p_detect=1.0, noise_std=0.0)], pts, wall, rng)
+    assert sorted(map(tuple, got.tolist())) == [(1.0, 0.0), (3.0, 2.5)]
+
+
+def test_camera_experiment_end_to_end(tmp_path):
+    from egomod.sim.detections import camera_experiment
+
+    exp = camera_experiment("office", "office_sparse", duration_s=20.0, seed=0,
+                            cameras_file=_office_cameras(tmp_path))
+    assert 0 < exp.coverage <= 1
+    assert exp.simulator.grid == exp.cameras.grid
+    assert 0 < exp.cameras.flow.sum() < exp.simulator.flow.sum()
+    for key in ("flow_js", "direction_js", "entropy_js"):
+        assert 0.0 <= exp.scores[key] <= 1.0
+    assert 0.0 <= exp.scores["direction_angular_similarity"] <= 1.0
+
+
+def _office_cameras(tmp_path):
+    p = tmp_path / "cams.yaml"
+    p.write_text("cameras:\n  - {name: room, x: 0.5, y: 8.5, yaw_deg: -30, hfov_deg: 110}\n"
+                 "  - {name: corridor, x: 0.5, y: 1.35, yaw_deg: 0, hfov_deg: 60}\n")
+    return p

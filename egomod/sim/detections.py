@@ -320,15 +320,25 @@ def camera_detections(
     *,
     seed: int,
     fuse_radius: float = 0.4,
+    detector_rate_hz: float | None = 2.5,
     **kwargs,
 ) -> np.ndarray:
     """Detections ``(t, x, y, α)`` as static external cameras would produce them.
 
     Per frame: who each camera sees (field of view, range, walls), a Bernoulli detection and
     position noise, fusion across cameras; then nearest-neighbour association gives α.
+
+    ``detector_rate_hz`` subsamples the recorded frames to the rate a person detector runs at
+    (default 2.5 Hz; None keeps every frame). It matters: at 10 Hz a walker moves ~0.13 m
+    between frames, less than the difference of two noisy positions, and α becomes noise.
     """
     rng = np.random.default_rng(seed)
     times, positions = frames_from_tracks(tracks)
+    if detector_rate_hz is not None and len(times) > 1:
+        if not (math.isfinite(detector_rate_hz) and detector_rate_hz > 0):
+            raise InvalidArgumentError(f"detector_rate_hz must be > 0, got {detector_rate_hz!r}")
+        step = max(1, round(1.0 / (detector_rate_hz * float(np.median(np.diff(times))))))
+        times, positions = times[::step], positions[::step]
     observed = [observe(sensors, p, segments, rng, fuse_radius=fuse_radius) for p in positions]
     return detections_from_frames(times, observed, **kwargs)
 
@@ -400,39 +410,110 @@ def bhattacharyya_distance(p, q) -> np.ndarray:
         return -np.log(np.clip(bc, 0.0, 1.0))
 
 
+def _direction_distribution(mod: MapOfDynamics) -> np.ndarray:
+    """The direction map as a distribution over (cell, bin): one-hot dominant bin per valid
+    cell, normalised over the valid cells. Shape (rows·cols·B,)."""
+    dom = np.argmax(mod.histograms, axis=-1)  # the same tie rule as the MoD (lowest bin)
+    onehot = (np.arange(mod.bins) == dom[..., None]) & mod.valid[..., None]
+    return onehot.astype(np.float64).ravel()
+
+
 def compare_mods(reference: MapOfDynamics, other: MapOfDynamics) -> dict[str, float]:
     """Distributional agreement of two MoDs on one grid (the paper's §V-B measures).
 
-    * **flow**: the flow maps normalised to sum 1 over all cells, compared as two spatial
-      distributions (JS divergence, Bhattacharyya distance);
-    * **entropy**: the same for the entropy maps;
-    * **direction**: per cell observed by both, the normalised orientation histograms
-      compared with JS and Bhattacharyya, averaged over those cells; and the **angular
-      similarity** ``1 − |Δd| / π`` of the dominant directions, averaged likewise (1 = same
-      direction everywhere, 0.5 = unrelated, 0 = opposite).
+    Each map is compared as a distribution over the grid (JS divergence in bits, so in
+    [0, 1], and Bhattacharyya distance ``−ln Σ √(p q)``, 0 for equal maps):
+
+    * **flow**: the flow map normalised to sum 1;
+    * **entropy**: the entropy map normalised to sum 1;
+    * **direction**: the dominant-direction map as a distribution over (cell, bin) — one-hot
+      per observed cell, normalised — so two maps agree when they observe the same cells with
+      the same dominant bins;
+    * **angular similarity**: ``1 − |Δd| / π`` between the dominant directions, averaged over
+      the cells both observe (1 = same everywhere, 0.5 = unrelated, 0 = opposite).
 
     Both MoDs need histograms (they are built from detections).
     """
     reference.grid.require_same(other.grid, "compared MoD grids")
     if reference.histograms is None or other.histograms is None:
         raise InvalidArgumentError("compare_mods needs two MoDs with histograms")
+    maps = {
+        "flow": (reference.flow.ravel(), other.flow.ravel()),
+        "entropy": (reference.entropy.ravel(), other.entropy.ravel()),
+        "direction": (_direction_distribution(reference), _direction_distribution(other)),
+    }
     out: dict[str, float] = {}
-    for name in ("flow", "entropy"):
-        a = getattr(reference, name).ravel()
-        b = getattr(other, name).ravel()
+    for name, (a, b) in maps.items():
         out[f"{name}_js"] = float(js_divergence(a, b))
         out[f"{name}_bhattacharyya"] = float(bhattacharyya_distance(a, b))
     both = reference.valid & other.valid
     out["cells_compared"] = int(both.sum())
     if np.any(both):
-        hp, hq = reference.histograms[both], other.histograms[both]
-        out["direction_js"] = float(js_divergence(hp, hq).mean())
-        out["direction_bhattacharyya"] = float(np.mean(bhattacharyya_distance(hp, hq)))
         da = np.arctan2(reference.direction[both, 1], reference.direction[both, 0])
         db = np.arctan2(other.direction[both, 1], other.direction[both, 0])
         diff = np.abs((da - db + math.pi) % (2 * math.pi) - math.pi)
         out["direction_angular_similarity"] = float(np.mean(1.0 - diff / math.pi))
     else:
-        out["direction_js"] = out["direction_bhattacharyya"] = float("nan")
         out["direction_angular_similarity"] = float("nan")
     return out
+
+
+# ---------------------------------------------------------------------- §V-B experiment
+@dataclass(frozen=True, eq=False)
+class CameraExperiment:
+    """The result of :func:`camera_experiment`: both MoDs and their agreement."""
+
+    simulator: MapOfDynamics
+    cameras: MapOfDynamics
+    scores: dict
+    coverage: float
+
+
+def camera_experiment(
+    site: str,
+    scene: str,
+    *,
+    duration_s: float = 300.0,
+    seed: int = 0,
+    cameras_file: str | os.PathLike | None = None,
+) -> CameraExperiment:
+    """The paper's §V-B check: can external cameras build the MoD the simulator knows?
+
+    Simulates ``scene`` for ``duration_s``, builds one MoD from the simulator's positions
+    (privileged detections) and one from what the site's static cameras report (field of
+    view, range, walls, detection probability, noise, fusion, nearest-neighbour α), on the
+    site's 0.30 m grid, and scores them with :func:`compare_mods`. ``coverage`` is the share
+    of free cells that at least one camera sees.
+    """
+    from egomod.maps import Site
+    from egomod.sim.crowd import simulate
+    from egomod.sim.render import walls_and_solids
+    from egomod.sim.scene import load_scene
+
+    s = Site.load(site)
+    path = Path(cameras_file) if cameras_file is not None else s.directory / "cameras.yaml"
+    sensors = load_cameras(path)
+    scene_file = s.directory / "scenes" / f"{scene}.yaml"
+    if not scene_file.is_file():
+        from egomod.sim.scene import list_scenes
+
+        raise ConfigError(f"unknown scene {scene!r} for site {s.name!r}: "
+                          f"{[p.stem for p in list_scenes(s.directory)]}")
+    traj = simulate(load_scene(scene_file), s.geometry, duration_s=duration_s, seed=seed)
+    segments = walls_and_solids(s.geometry)[0]
+    grid = s.occupancy.grid
+    meta = {"site": s.name, "scene": scene, "seed": seed, "duration_s": duration_s}
+    sim_det = privileged_detections(traj.data)
+    cam_det = camera_detections(traj.data, sensors, segments, seed=seed)
+    sim = MapOfDynamics.from_detections(sim_det[:, 1], sim_det[:, 2], sim_det[:, 3], grid=grid,
+                                        metadata={**meta, "source": "simulator positions"})
+    cam = MapOfDynamics.from_detections(cam_det[:, 1], cam_det[:, 2], cam_det[:, 3], grid=grid,
+                                        metadata={**meta, "source": f"cameras ({path.name})"})
+    X, Y = grid.cell_centers()
+    free = s.occupancy.free
+    pts = np.column_stack([X[free], Y[free]])
+    seen = np.zeros(len(pts), dtype=bool)
+    for cam_model in sensors:
+        seen |= cam_model.sees(pts, segments)
+    return CameraExperiment(simulator=sim, cameras=cam, scores=compare_mods(sim, cam),
+                            coverage=float(seen.mean()) if len(pts) else 0.0)
