@@ -80,6 +80,9 @@ class DatasetConfig:
         Crowd warm-up before the first clip [s]; None = the scene's own.
     ego_p_detect, ego_noise_std : float
         Detection probability and position noise [m] of the robot's own person detector.
+    ego_rate_hz : float
+        Rate of that detector [Hz]. At 10 Hz a walker moves less between frames than two
+        noisy positions differ, and α would be noise; 2.5 Hz gives usable directions.
     """
 
     site: str = "hospital"
@@ -97,6 +100,7 @@ class DatasetConfig:
     warmup_s: float | None = None
     ego_p_detect: float = 0.9
     ego_noise_std: float = 0.1
+    ego_rate_hz: float = 2.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenes", tuple(str(s) for s in self.scenes))
@@ -120,6 +124,8 @@ class DatasetConfig:
                 f"dataset config: horizons_s {self.horizons_s} must be non-empty and each longer "
                 f"than the clip ({self.clip_duration_s} s): the targets forecast, n << T"
             )
+        if not (self.ego_rate_hz > 0):
+            raise ConfigError(f"dataset config: ego_rate_hz must be > 0, got {self.ego_rate_hz}")
         if not (0 <= self.ego_p_detect <= 1) or self.ego_noise_std < 0:
             raise ConfigError("dataset config: ego_p_detect must be in [0, 1], ego_noise_std >= 0")
 
@@ -328,9 +334,11 @@ def generate_scene(
             mod = window_mod(detections, t_end[k], t_end[k] + h, grid=grid, bins=config.bins)
             hists[h][k] = mod.histograms.astype(np.uint16)
         # The robot's own detections during the clip, at the crowd's record times.
-        rec_t = np.arange(math.ceil((t0 - t_first) / traj.record_dt - 1e-9),
-                          math.floor((t_end[k] - t_first) / traj.record_dt + 1e-9) + 1)
-        rec_t = t_first + rec_t * traj.record_dt
+        # The robot's detector runs at ego_rate_hz on the crowd's record times, ending at t_end.
+        step = max(1, round(1.0 / (config.ego_rate_hz * traj.record_dt)))
+        last = math.floor((t_end[k] - t_first) / traj.record_dt + 1e-9)
+        first = math.ceil((t0 - t_first) / traj.record_dt - 1e-9)
+        rec_t = t_first + np.arange(last, first - 1, -step)[::-1] * traj.record_dt
         xyyaw = np.array([_interp_pose(t_frames, clip_poses, t) for t in rec_t])
         window = data[(data[:, 0] >= rec_t[0] - 1e-6) & (data[:, 0] <= rec_t[-1] + 1e-6)]
         ego = egocentric_detections(
