@@ -126,6 +126,14 @@ def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys):
     assert needle in one_error_line(err)
 
 
+def test_spawn_without_a_display_is_one_line(monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    rc, _, err = run(["plan", "--spawn"], capsys)
+    assert rc == 2 and "no display" in one_error_line(err)
+
+
 def test_unreachable_goal(split_site, capsys):
     rc, _, err = run(["plan", "--map", str(split_site), "--start", "west", "--goal", "east"],
                      capsys)

@@ -1,0 +1,314 @@
+"""``flowplan``: plan flow-aware routes on a site from the command line.
+
+::
+
+    flowplan plan --start A --goal B                       # shipped office + its MoD
+    flowplan plan --map hospital --start A --goal B --planner bitstar --both-directions
+    flowplan plan --start 4.5,6 --goal 7.5,1.35 --weights w_up=2 --json
+    flowplan places --map office
+    flowplan costmap --map office --out costmap.npz --plot costmap.png
+
+Bad input (an unknown place, a point off the map or in an obstacle, an unreachable goal, a
+bad MoD, an unknown or negative weight, a map that does not parse) gives one line
+``flowplan: error: ...`` on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from egomod.errors import EgoModError
+from egomod.io import atomic_write, git_sha
+from egomod.mod import MapOfDynamics
+from egomod.paths import DEFAULT_SITE
+from flowplan.costmap import (
+    DEFAULT_INFLATION_RADIUS,
+    Costmap,
+    CostWeights,
+    default_mod_path,
+    resolve_map_path,
+)
+from flowplan.errors import FlowPlanError, InvalidArgumentError
+from flowplan.metrics import Route, endpoint_name, format_table, route_metrics
+from flowplan.planning import DEFAULT_TIME_BUDGET, PLANNERS, plan
+
+PROG = "flowplan"
+
+
+class _ArgumentError(Exception):
+    """argparse's usage errors, turned into the CLI's one-line error."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse would print usage and exit; keep it to one line
+        raise _ArgumentError(f"{message} (see '{self.prog} --help')")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Flow-aware route planning on Maps of Dynamics.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def map_args(sp, *, mod: bool = True):
+        sp.add_argument("--map", default=DEFAULT_SITE, metavar="SITE_DIR|MAP.yaml|SITE_NAME",
+                        help=f"the site or nav2 map (default: the shipped {DEFAULT_SITE!r})")
+        if mod:
+            sp.add_argument("--mod", metavar="FILE.npz|none",
+                            help="the Map of Dynamics (default: <site>/mod.npz if it exists; "
+                                 "'none' plans without flow)")
+            sp.add_argument("--weights", nargs="+", default=[], metavar="KEY=VALUE",
+                            help="cost weights, e.g. w_up=2 upstream=histogram; keys: "
+                                 + ", ".join(CostWeights.known_keys()))
+            sp.add_argument("--inflation-radius", type=float, default=DEFAULT_INFLATION_RADIUS,
+                            metavar="M", help="robot radius: cells this close to an obstacle "
+                            f"are lethal (default {DEFAULT_INFLATION_RADIUS:g} m)")
+            sp.add_argument("--unknown-free", action="store_true",
+                            help="treat unknown map cells as free (default: lethal)")
+
+    sp = sub.add_parser("plan", help="plan a route (and optionally the way back)")
+    map_args(sp)
+    sp.add_argument("--start", default="A",
+                    help="place name or x,y in metres (default A; write --start=-1,2 when x "
+                         "is negative)")
+    sp.add_argument("--goal", default="B", help="place name or x,y in metres (default B)")
+    sp.add_argument("--planner", default="astar", choices=PLANNERS)
+    sp.add_argument("--both-directions", action="store_true",
+                    help="also plan goal -> start and compare the two routes")
+    sp.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    sp.add_argument("--rerun", metavar="OUT.rrd", type=Path, help="write a rerun recording")
+    sp.add_argument("--spawn", action="store_true", help="open a rerun viewer")
+    sp.add_argument("--plot", metavar="OUT.png", type=Path, help="write a PNG of the routes")
+    sp.add_argument("--seed", type=int, default=1, help="OMPL seed, >= 1 (default 1)")
+    sp.add_argument("--time-budget", type=float, default=DEFAULT_TIME_BUDGET, metavar="S",
+                    help=f"OMPL planning time per route (default {DEFAULT_TIME_BUDGET:g} s)")
+    sp.add_argument("--snap-radius", type=float, metavar="M",
+                    help="move a blocked or off-map start/goal to the nearest free cell "
+                         "within this distance")
+
+    sp = sub.add_parser("places", help="list the named places of a site")
+    map_args(sp, mod=False)
+
+    sp = sub.add_parser("costmap", help="build the costmap and save its layers")
+    map_args(sp)
+    sp.add_argument("--out", type=Path, metavar="COSTMAP.npz", help="write the layers (.npz)")
+    sp.add_argument("--plot", type=Path, metavar="COSTMAP.png", help="write a PNG of them")
+    return p
+
+
+# ---------------------------------------------------------------------- helpers
+def _parse_point(text: str):
+    """``"x,y"`` → (x, y) floats; anything else is a place name."""
+    parts = text.split(",")
+    if len(parts) == 2:
+        try:
+            x, y = float(parts[0]), float(parts[1])
+        except ValueError:
+            return text
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InvalidArgumentError(f"point {text!r} is not finite")
+        return (x, y)
+    return text
+
+
+def _parse_weights(items: Sequence[str]) -> CostWeights:
+    overrides = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InvalidArgumentError(
+                f"--weights expects KEY=VALUE, got {item!r}; keys: "
+                + ", ".join(CostWeights.known_keys())
+            )
+        overrides[key.strip()] = value.strip()
+    return CostWeights.from_overrides(overrides)
+
+
+def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
+    """``(costmap, MoD path or None, note)``; the note says when planning without flow."""
+    weights = _parse_weights(args.weights)
+    note = None
+    if args.mod is not None and args.mod.lower() == "none":
+        mod_path = None
+        note = "planning without flow (--mod none)"
+    elif args.mod is not None:
+        mod_path = Path(args.mod)
+    else:
+        mod_path = default_mod_path(args.map)
+        if mod_path is None:
+            yaml_path, site = resolve_map_path(args.map)
+            where = _show(site / "mod.npz") if site is not None else f"next to {_show(yaml_path)}"
+            note = f"no MoD given and none at {where}: planning without flow"
+    mod = MapOfDynamics.load(mod_path) if mod_path is not None else None
+    cm = Costmap.from_map(args.map, mod=mod, weights=weights,
+                          inflation_radius=args.inflation_radius,
+                          unknown_is_lethal=not args.unknown_free)
+    return cm, (str(mod_path) if mod_path is not None else None), note
+
+
+def _one_line(text: str) -> str:
+    """A message as one line: lines joined by '; ' (a YAML parser's caret lines dropped)."""
+    lines = [ln.strip() for ln in str(text).splitlines()]
+    return "; ".join(ln for ln in lines if ln and set(ln) != {"^"})
+
+
+def _show(path) -> str:
+    """A path as the user would type it: relative to the working folder when inside it."""
+    if path is None:
+        return "-"
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
+def _note(text: str) -> None:
+    print(f"{PROG}: note: {text}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------- commands
+def _cmd_plan(args) -> int:
+    cm, mod_path, note = _load_costmap(args)
+    start, goal = _parse_point(args.start), _parse_point(args.goal)
+    pairs = [(start, goal)]
+    if args.both_directions:
+        pairs.append((goal, start))
+    na, nb = endpoint_name(start, "a"), endpoint_name(goal, "b")
+    labels = [f"{na}_to_{nb}", f"{nb}_to_{na}"]
+    routes = []
+    for (s, t), label in zip(pairs, labels, strict=False):
+        res = plan(cm, s, t, args.planner, snap_radius=args.snap_radius,
+                   time_budget=args.time_budget, seed=args.seed)
+        routes.append(Route(label, res, route_metrics(cm, res.path_xy)))
+    gc.collect()  # no OMPL object may outlive the planning (nanobind "leaked" lines)
+    src = Path(cm.source) if cm.source else None
+    where = src.parent.name if src is not None and src.name == "map.yaml" else _show(src)
+    title = f"{where}: " + ", ".join(
+        f"{r.result.start.label} → {r.result.goal.label}" for r in routes)
+    if args.rerun is not None or args.spawn:
+        from flowplan import viz
+
+        viz.save_rrd(args.rerun, cm, routes, title=title, spawn=args.spawn)
+    if args.plot is not None:
+        from flowplan import viz
+
+        viz.plot_routes(args.plot, cm, routes, title=title)
+    if args.json:
+        doc = {
+            "map": cm.source,
+            "mod": mod_path,
+            "weights": cm.weights.to_dict(),
+            "inflation_radius": cm.inflation_radius,
+            "routes": {r.label: {**r.result.to_dict(), "metrics": r.metrics.to_dict()}
+                       for r in routes},
+        }
+        print(json.dumps(doc, indent=2))
+    else:
+        flow = f"MoD {_show(mod_path)}" if mod_path else "no MoD"
+        print(f"map {_show(cm.source)}, {flow}, inflation {cm.inflation_radius:g} m")
+        print(format_table(routes))
+        for r in routes:
+            for e in (r.result.start, r.result.goal):
+                if e.snapped_m > 0:
+                    _note(f"{e.label} snapped {e.snapped_m:.2f} m to cell {e.cell}")
+        for path in (args.rerun, args.plot):
+            if path is not None:
+                print(f"wrote {path}")
+    if note:  # only once planning succeeded: an error stays the one line on stderr
+        _note(note)
+    return 0
+
+
+def _cmd_places(args) -> int:
+    from egomod.maps import load_places
+
+    _, site = resolve_map_path(args.map)
+    if site is None or not (site / "places.yaml").is_file():
+        where = site if site is not None else args.map
+        raise InvalidArgumentError(f"{where} has no places.yaml")
+    places = load_places(site / "places.yaml")
+    width = max((len(n) for n in places), default=4)
+    print(f"{'name'.ljust(width)}  {'x [m]':>7}  {'y [m]':>7}  description")
+    for name, p in places.items():
+        print(f"{name.ljust(width)}  {p.x:7.2f}  {p.y:7.2f}  {p.description}")
+    return 0
+
+
+def _cmd_costmap(args) -> int:
+    if args.out is None and args.plot is None:
+        raise InvalidArgumentError("costmap needs --out COSTMAP.npz and/or --plot COSTMAP.png")
+    cm, mod_path, note = _load_costmap(args)
+    if args.out is not None:
+        save_costmap(args.out, cm, mod_path=mod_path)
+        print(f"wrote {args.out}")
+    if args.plot is not None:
+        from flowplan import viz
+
+        viz.plot_costmap(args.plot, cm, title=f"{_show(cm.source)}: {cm.summary()}")
+        print(f"wrote {args.plot}")
+    print(cm.summary())
+    if note:
+        _note(note)
+    return 0
+
+
+def save_costmap(path: str | Path, cm: Costmap, *, mod_path: str | None = None) -> Path:
+    """Write the costmap's layers to one ``.npz`` (atomically) with a JSON header.
+
+    Arrays: ``occupied``, ``unknown``, ``obstacles``, ``inflated``, ``lethal`` (bool, rows ×
+    cols), ``flow_norm``, ``kappa`` (rows × cols), ``field`` (rows × cols × 3),
+    ``multipliers`` and ``edge_costs`` (rows × cols × 8, inf = no move). The header holds the
+    grid, the weights, the inflation radius, the sources and the git SHA.
+    """
+    header = {
+        "format": "flowplan.costmap",
+        "version": 1,
+        "grid": cm.grid.to_dict(),
+        "weights": cm.weights.to_dict(),
+        "inflation_radius": cm.inflation_radius,
+        "unknown_is_lethal": cm.unknown_is_lethal,
+        "flow_scale": cm.flow_scale,
+        "map": cm.source,
+        "mod": mod_path,
+        "move_order": "k = 0..7: heading k*pi/4 from +x (E, NE, N, NW, W, SW, S, SE)",
+        "git_sha": git_sha(),
+    }
+    arrays = {name: getattr(cm, name) for name in
+              ("occupied", "unknown", "obstacles", "inflated", "lethal", "flow_norm", "kappa",
+               "field", "multipliers", "edge_costs")}
+    path = Path(path)
+    with atomic_write(path) as fh:
+        np.savez_compressed(fh, header=np.array(json.dumps(header)), **arrays)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0 ok, 2 bad input)."""
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+        command = {"plan": _cmd_plan, "places": _cmd_places, "costmap": _cmd_costmap}
+        return command[args.command](args)
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    except (_ArgumentError, FlowPlanError, EgoModError) as exc:
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output folder that does not exist, a full disk, ...
+        name = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+        print(f"{PROG}: error: cannot write or read{name}: {_one_line(exc.strerror or exc)}",
+              file=sys.stderr)
+        return 2
+    finally:
+        gc.collect()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""Route metrics, and :func:`compare`: plan A→B and B→A and report them side by side.
+
+All metrics walk the route exactly through the grid cells, the same walk as
+:func:`~flowplan.costmap.path_cost`, and use the MoD as it is (not the inflated flow layer):
+
+* ``length_m``: Euclidean length [m];
+* ``cost``: :func:`~flowplan.costmap.path_cost` [m];
+* ``against_flow_m`` / ``against_flow_share``: length [m] / fraction of the length moved
+  *against a confident flow*, i.e. inside cells with ``κ > 0.5`` and ``f̂ > 0.1`` while
+  heading more than 90° away from the cell's dominant direction (``cos(α − d) < 0``);
+* ``with_flow_m``: the same cells, heading within 90° of the flow;
+* ``flow_crossed``: ``∫ f̂ ds`` [m], how much of the route runs through busy cells (a metre
+  in a cell at the normalisation flow counts 1);
+* ``mean_multiplier``: ``cost / length_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from flowplan.costmap import Costmap, _as_path, _walk
+from flowplan.errors import OutOfMapError
+from flowplan.planning import DEFAULT_TIME_BUDGET, PlanResult, plan
+
+__all__ = [
+    "AGAINST_MIN_FLOW",
+    "AGAINST_MIN_KAPPA",
+    "Comparison",
+    "Route",
+    "RouteMetrics",
+    "compare",
+    "format_table",
+    "route_metrics",
+]
+
+AGAINST_MIN_KAPPA = 0.5
+"""A cell's flow counts as confident above this ``κ``."""
+AGAINST_MIN_FLOW = 0.1
+"""... and as a flow at all above this normalised flow ``f̂``."""
+
+
+@dataclass(frozen=True)
+class RouteMetrics:
+    """Metrics of one route (see the module docstring for their definitions)."""
+
+    length_m: float
+    cost: float
+    against_flow_m: float
+    against_flow_share: float
+    with_flow_m: float
+    flow_crossed: float
+    mean_multiplier: float
+
+    def to_dict(self) -> dict[str, float]:
+        """The fields as a dict."""
+        return asdict(self)
+
+
+def route_metrics(
+    cm: Costmap,
+    path_xy,
+    *,
+    min_kappa: float = AGAINST_MIN_KAPPA,
+    min_flow: float = AGAINST_MIN_FLOW,
+) -> RouteMetrics:
+    """:class:`RouteMetrics` of the polyline ``path_xy`` (N, 2) [m] on ``cm``.
+
+    Raises :class:`~flowplan.errors.OutOfMapError` if the route leaves the grid.
+    """
+    pts = _as_path(path_xy).tolist()
+    fast = cm._fast
+    a0, ac, as_ = fast.a0, fast.ac, fast.as_
+    fhat = cm.flow_norm.ravel().tolist()
+    kappa = cm.kappa.ravel().tolist()
+    if cm.mod is not None:
+        dx = cm.mod.direction[..., 0].ravel().tolist()
+        dy = cm.mod.direction[..., 1].ravel().tolist()
+    else:
+        dx = dy = [0.0] * (cm.grid.size)
+    length = cost = against = with_flow = crossed = 0.0
+    for (xa, ya), (xb, yb) in zip(pts[:-1], pts[1:], strict=True):
+        cells, lens, ca, sa = _walk(fast, xa, ya, xb, yb)
+        for c, ln in zip(cells, lens, strict=True):
+            if c < 0:
+                raise OutOfMapError(f"route segment ({xa:g}, {ya:g}) -> ({xb:g}, {yb:g}) m "
+                                    "leaves the map")
+            length += ln
+            m = a0[c] + ac[c] * ca + as_[c] * sa
+            cost += ln * (m if m > 1.0 else 1.0)
+            f = fhat[c]
+            crossed += ln * f
+            if f > min_flow and kappa[c] > min_kappa:
+                if ca * dx[c] + sa * dy[c] < 0.0:
+                    against += ln
+                else:
+                    with_flow += ln
+    share = against / length if length > 0 else 0.0
+    return RouteMetrics(
+        length_m=length,
+        cost=cost,
+        against_flow_m=against,
+        against_flow_share=share,
+        with_flow_m=with_flow,
+        flow_crossed=crossed,
+        mean_multiplier=cost / length if length > 0 else 1.0,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Route:
+    """One direction of a :class:`Comparison`: its label, plan and metrics."""
+
+    label: str
+    result: PlanResult
+    metrics: RouteMetrics
+
+
+@dataclass(frozen=True, eq=False)
+class Comparison:
+    """A→B and B→A planned on the same costmap with the same planner.
+
+    Attributes
+    ----------
+    forward, backward : Route
+        ``forward.label`` is ``"A_to_B"`` for places ``A``, ``B`` (``"a_to_b"`` for points),
+        safe in a rerun entity path.
+    """
+
+    forward: Route
+    backward: Route
+
+    @property
+    def routes(self) -> tuple[Route, Route]:
+        """``(forward, backward)``."""
+        return (self.forward, self.backward)
+
+    def table(self) -> str:
+        """A short plain-text table: direction, planner, length, cost, against-flow, time."""
+        return format_table(list(self.routes))
+
+    def to_dict(self) -> dict:
+        """JSON-able: per direction the plan summary and the metrics."""
+        return {r.label: {**r.result.to_dict(), "metrics": r.metrics.to_dict()}
+                for r in self.routes}
+
+
+def endpoint_name(p, default: str) -> str:
+    """``p`` if it is a place name usable in an entity path, else ``default``."""
+    if isinstance(p, str) and p.replace("_", "").replace("-", "").isalnum():
+        return p
+    return default
+
+
+def format_table(routes: list[Route]) -> str:
+    """The plain-text table of :meth:`Comparison.table` for any list of routes."""
+    head = ("direction", "planner", "length [m]", "cost", "against flow", "time [ms]")
+    rows = []
+    for r in routes:
+        res, m = r.result, r.metrics
+        rows.append((
+            f"{res.start.label} -> {res.goal.label}",
+            res.planner,
+            f"{m.length_m:.2f}",
+            f"{m.cost:.2f}",
+            f"{100.0 * m.against_flow_share:.1f} %",
+            f"{1e3 * res.planning_time_s:.1f}",
+        ))
+    widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(head)]
+
+    def line(cells):
+        out = [cells[0].ljust(widths[0]), cells[1].ljust(widths[1])]
+        out += [c.rjust(w) for c, w in zip(cells[2:], widths[2:], strict=True)]
+        return "  ".join(out).rstrip()
+
+    return "\n".join([line(head), *(line(r) for r in rows)])
+
+
+def compare(
+    cm: Costmap,
+    a,
+    b,
+    *,
+    planner: str = "astar",
+    snap_radius: float | None = None,
+    time_budget: float = DEFAULT_TIME_BUDGET,
+    seed: int = 1,
+    simplify: bool = True,
+) -> Comparison:
+    """Plan ``a → b`` and ``b → a`` with ``planner`` and measure both routes.
+
+    Parameters are those of :func:`flowplan.plan`; ``a`` and ``b`` are place names or
+    ``(x, y)`` [m].
+    """
+    na, nb = endpoint_name(a, "a"), endpoint_name(b, "b")
+    routes = []
+    for (s, t), label in (((a, b), f"{na}_to_{nb}"), ((b, a), f"{nb}_to_{na}")):
+        res = plan(cm, s, t, planner, snap_radius=snap_radius, time_budget=time_budget,
+                   seed=seed, simplify=simplify)
+        routes.append(Route(label, res, route_metrics(cm, res.path_xy)))
+    return Comparison(forward=routes[0], backward=routes[1])
+

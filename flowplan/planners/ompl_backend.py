@@ -1,0 +1,281 @@
+"""OMPL planners on R² with the costmap's flow field as an asymmetric objective.
+
+Concerns are kept apart as OMPL keeps them:
+
+* **state space**: ``RealVectorStateSpace(2)`` bounded by the grid's rectangle [m];
+* **validity**: a state is valid when its cell is on the grid and not lethal; motions are
+  checked *exactly* by a Python :class:`ompl.base.MotionValidator` that walks every cell the
+  segment crosses (:func:`~flowplan.costmap.segment_is_free`), so a path can neither clip a
+  wall corner nor jump a thin wall;
+* **objective**: a Python :class:`ompl.base.OptimizationObjective` whose ``motionCost`` is
+  :func:`~flowplan.costmap.segment_cost`, the same integral of the same multiplier field that
+  gives A*'s edge costs; ``isSymmetric()`` is False; ``motionCostHeuristic`` is the Euclidean
+  length (admissible because ``m ≥ 1``);
+* **planner**: RRT*, Informed RRT*, BIT* or FMT*, run for a time budget, then OMPL's path
+  simplifier (kept only if it lowers the cost).
+
+PRM* is deliberately absent: with a Python objective it deadlocks in OMPL 2.0.1.
+
+Seeding: OMPL seeds every random generator from one process-wide seed that can be set only
+before the first generator exists. The first OMPL plan of a process sets it to its ``seed``;
+later plans continue that sequence (so the same calls in a fresh process give the same
+result) and record ``info["seed_applied"] = False`` if they asked for another seed.
+
+Hygiene: OMPL's Info/Debug logs are silenced (``LOG_WARN``) while planning, and every OMPL
+object is released (``ss.clear()``, dropped references, ``gc.collect()``) before returning so
+no nanobind "leaked" lines reach the terminal at exit.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+
+import numpy as np
+
+from flowplan.costmap import Costmap, path_cost, segment_cost, segment_is_free
+from flowplan.errors import InvalidArgumentError, NoPathError, PlannerError
+
+__all__ = ["OMPL_PLANNERS", "plan_ompl"]
+
+OMPL_PLANNERS = {
+    "rrtstar": "RRTstar",
+    "informed_rrtstar": "InformedRRTstar",
+    "bitstar": "BITstar",
+    "fmt": "FMT",
+}
+"""flowplan planner name → OMPL geometric planner class."""
+
+FMT_SAMPLES_PER_SECOND = 500
+"""FMT* is one batch, not anytime: it gets ``500 × time_budget`` samples (at least 100),
+about what it processes in that time with the Python objective on the office map."""
+
+_SEED: dict[str, int | None] = {"seed": None}
+
+
+def _import_ompl():
+    try:
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+    except ImportError as exc:  # pragma: no cover - ompl is a declared dependency
+        raise PlannerError(f"the OMPL planners need the 'ompl' package ({exc})") from exc
+    return ob, og, ou
+
+
+def _seed_ompl(ou, seed: int) -> bool:
+    """Seed OMPL once per process; True when ``seed`` is the process's OMPL seed."""
+    if _SEED["seed"] is None:
+        ou.RNG.setSeed(int(seed))
+        _SEED["seed"] = int(seed)
+    return _SEED["seed"] == int(seed)
+
+
+def plan_ompl(
+    cm: Costmap,
+    start_xy: tuple[float, float],
+    goal_xy: tuple[float, float],
+    planner: str,
+    *,
+    time_budget: float = 2.0,
+    seed: int = 1,
+    simplify: bool = True,
+    planner_range: float | None = None,
+) -> tuple[np.ndarray, int, dict]:
+    """Plan with an OMPL planner; returns ``(path_xy (N, 2) [m], motion_checks, info)``.
+
+    ``motion_checks`` counts the motions (candidate edges) collision-checked, a
+    planner-independent measure of the work done; ``info`` also has ``state_checks`` and
+    ``cost_evaluations`` (calls of the objective's ``motionCost``).
+
+    Parameters
+    ----------
+    cm
+        The costmap; ``start_xy`` and ``goal_xy`` [m] must be valid (free) points.
+    planner
+        A key of :data:`OMPL_PLANNERS`.
+    time_budget
+        Seconds for the planner's ``solve`` (the asymptotically optimal planners use all of
+        it); simplification gets up to a quarter of it on top.
+    seed
+        OMPL's process-wide seed, an integer >= 1 (OMPL reserves 0; see the module
+        docstring).
+    simplify
+        Run OMPL's path simplifier afterwards (the result is kept only if cheaper).
+    planner_range
+        RRT*/Informed RRT* maximum edge length [m] (default: OMPL's, 20 % of the extent).
+
+    Raises
+    ------
+    NoPathError
+        When the planner finds no exact solution within the budget.
+    PlannerError
+        For an unknown planner name.
+    """
+    if planner not in OMPL_PLANNERS:
+        raise PlannerError(f"unknown OMPL planner {planner!r}; known: {', '.join(OMPL_PLANNERS)}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 1:
+        raise InvalidArgumentError(f"an OMPL seed must be an integer >= 1, got {seed!r}")
+    ob, og, ou = _import_ompl()
+    previous_level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_WARN)
+    try:
+        return _solve(ob, og, ou, cm, start_xy, goal_xy, planner, time_budget=time_budget,
+                      seed=seed, simplify=simplify, planner_range=planner_range)
+    finally:
+        gc.collect()  # release the nanobind objects now, not at interpreter exit
+        ou.setLogLevel(previous_level)
+
+
+def _solve(ob, og, ou, cm, start_xy, goal_xy, planner, *, time_budget, seed, simplify,
+           planner_range):
+    seed_applied = _seed_ompl(ou, seed)
+    fast = cm._fast
+    lethal, rows, cols = fast.lethal, fast.rows, fast.cols
+    x0, y0, r = fast.x0, fast.y0, fast.r
+    floor = math.floor
+
+    checks = [0]
+
+    def is_valid(state) -> bool:
+        checks[0] += 1
+        j = floor((state[0] - x0) / r)
+        i = floor((state[1] - y0) / r)
+        return 0 <= i < rows and 0 <= j < cols and not lethal[i * cols + j]
+
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    xmin, ymin, xmax, ymax = cm.grid.bounds
+    bounds.setLow(0, xmin)
+    bounds.setHigh(0, xmax)
+    bounds.setLow(1, ymin)
+    bounds.setHigh(1, ymax)
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(is_valid)
+    motion_validator_cls, objective_cls = _classes(ob)
+    validator = motion_validator_cls(si, cm)
+    si.setMotionValidator(validator)
+    si.setup()
+    ss = og.SimpleSetup(si)
+    objective = objective_cls(si, cm)
+    ss.setOptimizationObjective(objective)
+    start = si.allocState()
+    start[0], start[1] = float(start_xy[0]), float(start_xy[1])
+    goal = si.allocState()
+    goal[0], goal[1] = float(goal_xy[0]), float(goal_xy[1])
+    ss.setStartAndGoalStates(start, goal)
+    algo = getattr(og, OMPL_PLANNERS[planner])(si)
+    if planner_range is not None and hasattr(algo, "setRange"):
+        algo.setRange(float(planner_range))
+    if planner == "fmt":
+        algo.setNumSamples(max(100, int(FMT_SAMPLES_PER_SECOND * float(time_budget))))
+    ss.setPlanner(algo)
+    ss.setup()
+    t0 = time.perf_counter()
+    status = ss.solve(float(time_budget))
+    exact = bool(ss.haveExactSolutionPath())
+    status_text = str(status)
+    del status
+    path_xy = None
+    raw_cost = math.nan
+    kept_simplified = False
+    if exact:
+        path_xy = _states(ss.getSolutionPath())
+        raw_cost = path_cost(cm, path_xy)
+        if simplify and len(path_xy) > 2:
+            ss.simplifySolution(0.25 * float(time_budget))
+            simple = _states(ss.getSolutionPath())
+            if segments_free(cm, simple):
+                simple_cost = path_cost(cm, simple)
+                if simple_cost < raw_cost:
+                    path_xy = simple
+                    kept_simplified = True
+    elapsed = time.perf_counter() - t0
+    # (ob.PlannerData would give vertex counts, but with BIT* it keeps the space alive.)
+    counts = {"state_checks": checks[0], "motion_checks": validator.calls,
+              "cost_evaluations": objective.calls}
+    # Release every OMPL object (and the Python subclasses they hold) before returning.
+    ss.clear()
+    del ss, algo, objective, validator, si, space, bounds, start, goal
+    if path_xy is None:
+        hint = ("; FMT* draws 500 samples per second of budget: a larger time budget gives "
+                "it more" if planner == "fmt" else "")
+        raise NoPathError(
+            f"{planner} found no exact solution from ({start_xy[0]:g}, {start_xy[1]:g}) to "
+            f"({goal_xy[0]:g}, {goal_xy[1]:g}) m within {time_budget:g} s ({status_text}{hint})"
+        )
+    info = {
+        "ompl_planner": OMPL_PLANNERS[planner],
+        "time_budget_s": float(time_budget),
+        "seed": int(seed),
+        "seed_applied": seed_applied,
+        "raw_cost": raw_cost,
+        "simplified": kept_simplified,
+        "solve_and_simplify_s": elapsed,
+    }
+    info.update(counts)
+    return path_xy, counts["motion_checks"], info
+
+
+_CLASSES: list = []
+
+
+def _classes(ob):
+    """The two OMPL subclasses, defined once per process (after the lazy ompl import)."""
+    if _CLASSES:
+        return _CLASSES
+    hypot = math.hypot
+
+    class FlowMotionValidator(ob.MotionValidator):
+        """Exact motion check: every cell the segment crosses must be free."""
+
+        def __init__(self, si, cm: Costmap):
+            super().__init__(si)
+            self._cm = cm
+            self.calls = 0
+
+        def checkMotion(self, s1, s2):  # noqa: N802 - OMPL's name
+            self.calls += 1
+            return segment_is_free(self._cm, s1[0], s1[1], s2[0], s2[1])
+
+    class FlowObjective(ob.PathLengthOptimizationObjective):
+        """Asymmetric: the integral of the costmap's multiplier field along the motion.
+
+        Derived from the path-length objective to inherit its admissible cost-to-go
+        (distance to the goal) and its direct informed sampler: since ``m >= 1`` a state
+        that can improve a solution of cost ``c`` lies within path length ``c``, inside the
+        sampler's ellipse, so informed sampling stays exact for this objective.
+        """
+
+        def __init__(self, si, cm: Costmap):
+            super().__init__(si)
+            self._cm = cm
+            self._cost = ob.Cost
+            self.calls = 0
+
+        def motionCost(self, s1, s2):  # noqa: N802
+            self.calls += 1
+            return self._cost(segment_cost(self._cm, s1[0], s1[1], s2[0], s2[1], strict=False))
+
+        def motionCostHeuristic(self, s1, s2):  # noqa: N802
+            return self._cost(hypot(s2[0] - s1[0], s2[1] - s1[1]))
+
+        def isSymmetric(self):  # noqa: N802
+            return False
+
+    _CLASSES.extend([FlowMotionValidator, FlowObjective])
+    return _CLASSES
+
+
+def _states(path) -> np.ndarray:
+    n = path.getStateCount()
+    return np.array([[path.getState(k)[0], path.getState(k)[1]] for k in range(n)],
+                    dtype=np.float64)
+
+
+def segments_free(cm: Costmap, path_xy: np.ndarray) -> bool:
+    """Whether every segment of ``path_xy`` is collision-free (exact cell walk)."""
+    p = path_xy.tolist()
+    return all(segment_is_free(cm, *a, *b) for a, b in zip(p[:-1], p[1:], strict=True))
