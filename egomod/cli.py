@@ -7,6 +7,10 @@ Sub-commands (one module does the work for each; this file only parses and repor
     egomod simulate --site hospital --out data/hospital [--scenes ...] [--seed S] [--workers N]
     egomod simulate --preview --site office --out ep.rrd
     egomod cameras --site hospital --scene h01_admissions [--plot cmp.png]
+    egomod train --data data/hospital --out runs/hospital_10s [--horizon 10] [--preset cpu]
+    torchrun --nproc_per_node 2 -m egomod.cli train --ddp --data ... --out ...
+    egomod predict --checkpoint CK (--clip CLIP.npz | --video FILE | --frames DIR)
+                   [--pose x,y,z,qx,qy,qz,qw] --out mod.npz [--plot mod.png] [--rerun out.rrd]
 
 Errors of the package (:class:`~egomod.errors.EgoModError`) and bad arguments are reported as
 one line on stderr, ``egomod: error: ...``, with exit status 2 — never a traceback.
@@ -112,7 +116,107 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cameras file (default: <site>/cameras.yaml)")
     c.add_argument("--plot", type=Path, metavar="PNG", help="both MoDs, one row each")
     c.add_argument("--json", type=Path, metavar="FILE", help="write the scores as JSON")
+    t = sub.add_parser("train", help="train EgoMoD on a dataset (one horizon)",
+                       description="Train EgoMoD on the cached frozen-encoder tokens of a "
+                       "dataset. Writes checkpoint.pt, best.pt, metrics.csv/json in --out.")
+    t.add_argument("--data", required=True, type=Path, metavar="DIR")
+    t.add_argument("--out", required=True, type=Path, metavar="RUN_DIR")
+    t.add_argument("--config", type=Path, metavar="YAML",
+                   help="a TrainConfig YAML; the options below override it")
+    t.add_argument("--horizon", type=_positive_float, default=None, metavar="S")
+    t.add_argument("--preset", choices=["cpu", "paper"], default=None)
+    t.add_argument("--encoder", default=None, help="frozen encoder name (default flowstats)")
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--batch-size", type=int, default=None)
+    t.add_argument("--lr", type=_positive_float, default=None)
+    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--resume", action="store_true", help="continue RUN_DIR/checkpoint.pt")
+    t.add_argument("--ddp", action="store_true",
+                   help="one process of a torchrun group (gloo on CPU, NCCL on GPUs)")
+    t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+
+    pr = sub.add_parser("predict", help="predict a global MoD from one egocentric clip")
+    pr.add_argument("--checkpoint", required=True, type=Path, metavar="CK")
+    src = pr.add_mutually_exclusive_group(required=True)
+    src.add_argument("--clip", type=Path, metavar="CLIP.npz",
+                     help="an .npz with 'frames' (8, H, W, 3) uint8 and optionally 'pose'")
+    src.add_argument("--video", type=Path, metavar="FILE", help="mp4/avi/...: 8 frames sampled")
+    src.add_argument("--frames", type=Path, metavar="DIR", help="a folder of images")
+    pr.add_argument("--pose", default=None, metavar="x,y,z,qx,qy,qz,qw",
+                    help="robot pose at the clip's end (required unless the clip stores it)")
+    pr.add_argument("--out", required=True, type=Path, metavar="MOD.npz")
+    pr.add_argument("--plot", type=Path, metavar="PNG")
+    pr.add_argument("--rerun", type=Path, metavar="RRD")
     return p
+
+
+def _cmd_train(args) -> int:
+    from egomod.train import TrainConfig, train
+
+    cfg = TrainConfig.from_yaml(args.config).to_dict() if args.config else {}
+    for key, val in (("horizon_s", args.horizon), ("preset", args.preset),
+                     ("epochs", args.epochs), ("batch_size", args.batch_size), ("lr", args.lr),
+                     ("seed", args.seed)):
+        if val is not None:
+            cfg[key] = val
+    if args.encoder is not None:
+        cfg["encoder"] = {"name": args.encoder}
+    config = TrainConfig.from_dict(cfg)
+    if args.threads is not None:
+        import torch
+
+        if args.threads < 1:
+            raise InvalidArgumentError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    row = train(args.data, args.out, config, resume=args.resume, ddp=args.ddp)
+    if not args.ddp or int(__import__("os").environ.get("RANK", "0")) == 0:
+        print(f"trained {config.epochs} epochs: train loss {row['train_loss']:.4f}, "
+              f"val loss {row['val_loss']:.4f}, val flow MAE {row['val_flow_mae']:.4f}; "
+              f"wrote {args.out / 'checkpoint.pt'} and {args.out / 'best.pt'}")
+    return 0
+
+
+def _parse_pose(text: str):
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InvalidArgumentError(f"--pose must be 7 comma-separated numbers, got {text!r}") \
+            from None
+    if len(vals) != 7:
+        raise InvalidArgumentError(f"--pose must be 7 numbers x,y,z,qx,qy,qz,qw, got {len(vals)}")
+    return vals
+
+
+def _cmd_predict(args) -> int:
+    from egomod.predict import Predictor, read_clip_npz, read_frames_dir, read_video
+
+    pred = Predictor.from_checkpoint(args.checkpoint)
+    pose = _parse_pose(args.pose) if args.pose else None
+    if args.clip is not None:
+        frames, stored = read_clip_npz(args.clip)
+        pose = pose if pose is not None else stored
+        what = str(args.clip)
+    elif args.video is not None:
+        frames, what = read_video(args.video, pred.frames), str(args.video)
+    else:
+        frames, what = read_frames_dir(args.frames, pred.frames), str(args.frames)
+    if pose is None:
+        raise InvalidArgumentError(f"{what}: no pose stored; give --pose x,y,z,qx,qy,qz,qw")
+    mod = pred.predict(frames, pose)
+    mod.metadata["input"] = what
+    mod.save(args.out)
+    print(f"predicted from {what} with {args.checkpoint} "
+          f"(site {pred.checkpoint.get('site')}, horizon {pred.checkpoint.get('horizon_s'):g} s)")
+    print(mod.summary())
+    print(f"wrote       {args.out}")
+    if args.plot is not None:
+        _plot(mod, args.plot, None, f"EgoMoD prediction from {Path(what).name}")
+    if args.rerun is not None:
+        from egomod.viz import save_mod_rrd
+
+        save_mod_rrd(args.rerun, mod, frames=pred.prepare(frames))
+        print(f"logged      {args.rerun}")
+    return 0
 
 
 def _cmd_cameras(args) -> int:
@@ -265,6 +369,8 @@ COMMANDS = {
     ("mod", "info"): _cmd_mod_info,
     ("simulate", None): _cmd_simulate,
     ("cameras", None): _cmd_cameras,
+    ("train", None): _cmd_train,
+    ("predict", None): _cmd_predict,
 }
 
 

@@ -75,3 +75,8 @@ def git_sha(start: str | os.PathLike | None = None) -> str | None:
                         return line.split()[0]
             return None
     return None
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (YAML parser errors span several), for CLI errors."""
+    return " ".join(str(exc).split())

@@ -40,7 +40,7 @@ from shapely.geometry.polygon import orient
 
 from egomod.errors import EgoModError, InvalidArgumentError, MapFormatError
 from egomod.grid import DEFAULT_RESOLUTION, GridSpec
-from egomod.io import atomic_write
+from egomod.io import atomic_write, one_line
 from egomod.paths import resolve_site
 
 __all__ = [
@@ -125,7 +125,7 @@ def _load_yaml_mapping(path: Path, what: str) -> dict:
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise MapFormatError(f"{path}: not valid YAML: {e}") from None
+        raise MapFormatError(f"{path}: not valid YAML: {one_line(e)}") from None
     if not isinstance(doc, dict):
         raise MapFormatError(f"{path}: a {what} file must be a YAML mapping, got {doc!r}")
     return doc

@@ -185,3 +185,58 @@ def save_episode_rrd(path: str | os.PathLike, episode, *, application_id: str = 
     with atomic_write(path) as fh:
         fh.write(data)
     return path
+
+
+def save_mod_rrd(path: str | os.PathLike, mod: MapOfDynamics, *, frames=None,
+                 occupied: np.ndarray | None = None, application_id: str = "egomod") -> Path:
+    """Log a MoD (and the clip it was predicted from) to a ``.rrd`` file, atomically.
+
+    Entities: ``world/mod/flow``, ``world/mod/entropy`` (images on the grid),
+    ``world/mod/direction`` (arrows coloured by 1 − E/log B), ``clip/rgb`` (the frames on a
+    ``frame`` timeline).
+    """
+    import matplotlib
+    import rerun as rr
+
+    g = mod.grid
+    rec = rr.RecordingStream(application_id)
+    stream = rec.binary_stream()
+    rec.log("world", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+    tf = rr.Transform3D(translation=[g.origin[0], g.origin[1], 0.0],
+                        scale=[g.resolution, g.resolution, 1.0])
+
+    def rgba(values, cmap, vmax):
+        c = matplotlib.colormaps[cmap](np.clip(values / max(vmax, 1e-12), 0, 1))
+        c[..., 3] = np.where(mod.valid, 1.0, 0.0)
+        return (c * 255).astype(np.uint8)
+
+    for name, img, order in (
+        ("world/mod/flow", rgba(mod.flow, "viridis", float(mod.flow.max(initial=0))), -20.0),
+        ("world/mod/entropy", rgba(mod.entropy, "magma", mod.max_entropy), -25.0),
+    ):
+        rec.log(name, tf, static=True)
+        rec.log(name, rr.Image(img, draw_order=order), static=True)
+    if occupied is not None:
+        occ = np.where(occupied[..., None], 60, 235).astype(np.uint8).repeat(3, axis=-1)
+        rec.log("world/map/occupancy", tf, static=True)
+        rec.log("world/map/occupancy", rr.Image(occ, draw_order=-30.0), static=True)
+    ii, jj = np.nonzero(mod.valid)
+    if len(ii):
+        x, y = g.cell_to_world(ii, jj)
+        d = mod.direction[ii, jj] * 0.8 * g.resolution
+        conf = 1.0 - mod.entropy[ii, jj] / mod.max_entropy
+        colors = (matplotlib.colormaps["coolwarm_r"](conf)[:, :3] * 255).astype(np.uint8)
+        rec.log("world/mod/direction",
+                rr.Arrows2D(origins=np.stack([x, y], 1) - d / 2, vectors=d, colors=colors),
+                static=True)
+    if frames is not None:
+        for k, f in enumerate(frames):
+            rec.set_time("frame", sequence=k)
+            rec.log("clip/rgb", rr.Image(f))
+    rec.flush()
+    data = stream.read()
+    rec.disconnect()
+    path = Path(path)
+    with atomic_write(path) as fh:
+        fh.write(data)
+    return path

@@ -41,6 +41,7 @@ import numpy as np
 import yaml
 
 from egomod.errors import ConfigError, InvalidArgumentError
+from egomod.io import one_line
 
 __all__ = [
     "CAMERA_FILE",
@@ -199,7 +200,7 @@ class CameraConfig:
         try:
             doc = yaml.safe_load(text)
         except yaml.YAMLError as e:
-            raise ConfigError(f"{path}: not valid YAML: {e}") from None
+            raise ConfigError(f"{path}: not valid YAML: {one_line(e)}") from None
         return cls.from_dict(doc, source=path)
 
     @classmethod

@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from egomod.errors import ConfigError, InvalidArgumentError
+from egomod.io import one_line
 from egomod.mod import MapOfDynamics
 
 DEFAULT_GATE = 0.6
@@ -239,7 +240,7 @@ def load_cameras(path: str | os.PathLike) -> list[SensorModel]:
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such cameras file") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
+        raise ConfigError(f"{path}: not valid YAML: {one_line(exc)}") from exc
     if not isinstance(doc, dict) or set(doc) != {"cameras"} or not isinstance(doc["cameras"], list):
         raise ConfigError(f"{path}: expected one key 'cameras' holding a list")
     cams = []

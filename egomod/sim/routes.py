@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from egomod.errors import ConfigError, InvalidArgumentError
+from egomod.io import one_line
 from egomod.sim.camera import pose_from_xy_yaw
 
 __all__ = ["ROUTES_FILE", "Route", "check_route", "drive", "load_routes"]
@@ -169,7 +170,7 @@ def load_routes(
     except OSError as e:
         raise ConfigError(f"cannot read routes file {path}: {e}") from None
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML: {e}") from None
+        raise ConfigError(f"{path}: not valid YAML: {one_line(e)}") from None
     if not isinstance(doc, dict):
         raise ConfigError(f"{path}: a routes file must be a mapping with key 'routes'")
     unknown = sorted(str(k) for k in doc if k != "routes")

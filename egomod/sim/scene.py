@@ -44,6 +44,7 @@ from typing import Any
 import yaml
 
 from egomod.errors import ConfigError
+from egomod.io import one_line
 
 Point = tuple[float, float]
 
@@ -404,7 +405,7 @@ def load_scene(
     try:
         data = yaml.safe_load(raw.decode("utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{path}: not valid YAML: {e}") from e
+        raise ConfigError(f"{path}: not valid YAML: {one_line(e)}") from e
     site = _site_dir_of(path)
     if places is None and site is not None and (site / "places.yaml").is_file():
         places = _load_site_places(site / "places.yaml")

@@ -1,0 +1,196 @@
+"""Prediction: a trained checkpoint + an 8-frame egocentric clip + a pose → a global MoD.
+
+``egomod predict --checkpoint CK --clip CLIP.npz --out mod.npz`` (or ``--video FILE.mp4`` /
+``--frames DIR`` with ``--pose x,y,z,qx,qy,qz,qw``) writes a
+:class:`~egomod.mod.MapOfDynamics` that ``flowplan`` reads directly.
+
+The network's outputs are turned back into MoD units with the normalisation stored in the
+checkpoint: flow = sigmoid output × ``flow_scale`` (detections per cell over the horizon),
+entropy = output × log B, direction = the (cos, sin) output re-normalised. A cell is ``valid``
+(predicted to see motion) where the predicted flow is at least ``valid_threshold`` (default
+0.05) of ``flow_scale``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from egomod.errors import InvalidArgumentError
+from egomod.grid import GridSpec
+from egomod.mod import MapOfDynamics
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+
+
+def check_pose(pose, *, where: str = "pose") -> np.ndarray:
+    """A pose ``(x, y, z, qx, qy, qz, qw)`` as float32 (7,); the quaternion must be unit."""
+    p = np.asarray(pose, dtype=np.float64).reshape(-1)
+    if p.shape != (7,) or not np.all(np.isfinite(p)):
+        raise InvalidArgumentError(
+            f"{where} must be 7 finite numbers (x, y, z, qx, qy, qz, qw), got {p.tolist()}")
+    norm = float(np.linalg.norm(p[3:]))
+    if abs(norm - 1.0) > 1e-3:
+        raise InvalidArgumentError(
+            f"{where}: quaternion {p[3:].tolist()} is not a unit quaternion (norm {norm:.4f})")
+    return p.astype(np.float32)
+
+
+def sample_indices(n_available: int, n: int) -> np.ndarray:
+    """``n`` frame indices spread evenly over ``n_available`` frames (first and last kept)."""
+    if n_available < n:
+        raise InvalidArgumentError(f"need at least {n} frames, got {n_available}")
+    return np.round(np.linspace(0, n_available - 1, n)).astype(np.int64)
+
+
+def read_clip_npz(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
+    """``frames`` (T, H, W, 3) uint8 and, if stored, ``pose`` (7,) from a clip ``.npz``."""
+    path = Path(path)
+    if not path.is_file():
+        raise InvalidArgumentError(f"{path}: no such clip file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "frames" not in z.files:
+                raise InvalidArgumentError(f"{path}: a clip .npz needs a 'frames' array")
+            frames = z["frames"]
+            pose = z["pose"] if "pose" in z.files else None
+    except InvalidArgumentError:
+        raise
+    except Exception as exc:
+        raise InvalidArgumentError(f"{path}: cannot read clip ({exc})") from exc
+    return frames, pose
+
+
+def read_video(path: str | os.PathLike, n: int = 8) -> np.ndarray:
+    """``n`` RGB frames (n, H, W, 3) uint8 sampled evenly from a video file (OpenCV)."""
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise InvalidArgumentError(f"{path}: no such video file")
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    try:
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    finally:
+        cap.release()
+    if not frames:
+        raise InvalidArgumentError(f"{path}: OpenCV could not read any frame")
+    idx = sample_indices(len(frames), n)
+    return np.stack([frames[i] for i in idx])
+
+
+def read_frames_dir(path: str | os.PathLike, n: int = 8) -> np.ndarray:
+    """``n`` RGB frames sampled evenly from the images of a folder (sorted by name)."""
+    import cv2
+
+    path = Path(path)
+    if not path.is_dir():
+        raise InvalidArgumentError(f"{path}: no such folder")
+    files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if len(files) < n:
+        raise InvalidArgumentError(f"{path}: needs at least {n} images, has {len(files)}")
+    out = []
+    for i in sample_indices(len(files), n):
+        bgr = cv2.imread(str(files[i]), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InvalidArgumentError(f"{files[i]}: not an image OpenCV can read")
+        out.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    shapes = {f.shape for f in out}
+    if len(shapes) > 1:
+        raise InvalidArgumentError(f"{path}: images have different sizes {sorted(shapes)}")
+    return np.stack(out)
+
+
+class Predictor:
+    """A checkpoint's encoder + network, ready to predict MoDs.
+
+    ``Predictor.from_checkpoint(path)`` rebuilds both from the file alone.
+    """
+
+    def __init__(self, checkpoint: dict, *, source: str = "checkpoint"):
+        import torch
+
+        from egomod.encoders import encoder_from_config
+        from egomod.model import EgoMoD, ModelConfig
+
+        self.checkpoint = checkpoint
+        self.source = source
+        self.grid = GridSpec.from_dict(checkpoint["grid"])
+        self.bins = int(checkpoint.get("bins", 8))
+        self.encoder = encoder_from_config(checkpoint["encoder"])
+        self.model = EgoMoD(ModelConfig.from_dict(checkpoint["model_config"]))
+        self.model.load_state_dict(checkpoint["model_state"])
+        self.model.eval()
+        self.frames = int(getattr(self.encoder, "frames", 8))
+        self.frame_size = tuple(checkpoint.get("camera_size", (128, 128)))  # (H, W)
+        self._torch = torch
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, *, grid: GridSpec | None = None):
+        from egomod.train import load_checkpoint
+
+        return cls(load_checkpoint(path, grid=grid), source=str(path))
+
+    def prepare(self, frames: np.ndarray) -> np.ndarray:
+        """Validate a clip and resize it to the training camera's size (H, W)."""
+        import cv2
+
+        f = np.asarray(frames)
+        if f.dtype != np.uint8:
+            raise InvalidArgumentError(f"clip frames must be uint8 RGB, got dtype {f.dtype}")
+        if f.ndim != 4 or f.shape[-1] != 3:
+            raise InvalidArgumentError(f"clip must have shape (T, H, W, 3), got {f.shape}")
+        if f.shape[0] != self.frames:
+            raise InvalidArgumentError(
+                f"clip has {f.shape[0]} frames; this model takes {self.frames}")
+        h, w = self.frame_size
+        if f.shape[1:3] != (h, w):
+            f = np.stack([cv2.resize(x, (w, h), interpolation=cv2.INTER_AREA) for x in f])
+        return f
+
+    def predict_maps(self, frames: np.ndarray, pose) -> dict[str, np.ndarray]:
+        """The network's raw outputs for one clip: flow, entropy (H, W), direction (2, H, W)."""
+        torch = self._torch
+        clip = self.prepare(frames)
+        p = check_pose(pose)
+        tokens = self.encoder.encode(clip)  # (N, D)
+        with torch.no_grad():
+            out = self.model(torch.from_numpy(tokens[None]), torch.from_numpy(p[None]))
+        return {k: v[0].numpy() for k, v in out.items()}
+
+    def predict(self, frames: np.ndarray, pose, *, valid_threshold: float = 0.05):
+        """A :class:`~egomod.mod.MapOfDynamics` predicted from one clip and its end pose."""
+        if not (0 <= valid_threshold < 1):
+            raise InvalidArgumentError(f"valid_threshold must be in [0, 1), got {valid_threshold}")
+        raw = self.predict_maps(frames, pose)
+        norm = self.checkpoint["normalisation"]
+        flow_n = raw["flow"].astype(np.float64)
+        valid = flow_n >= valid_threshold
+        direction = np.moveaxis(raw["direction"].astype(np.float64), 0, -1)  # (H, W, 2)
+        return MapOfDynamics.from_maps(
+            grid=self.grid,
+            flow=flow_n * norm["flow_scale"],
+            direction=np.where(valid[..., None], direction, 0.0),
+            entropy=np.where(valid, raw["entropy"] * norm["entropy_scale"], 0.0),
+            valid=valid,
+            bins=self.bins,
+            metadata={
+                "source": "egomod prediction",
+                "checkpoint": self.source,
+                "site": self.checkpoint.get("site"),
+                "horizon_s": self.checkpoint.get("horizon_s"),
+                "pose": [float(v) for v in check_pose(pose)],
+                "valid_threshold": valid_threshold,
+                "git_sha": self.checkpoint.get("git_sha"),
+                "max_entropy": math.log(self.bins),
+            },
+        )

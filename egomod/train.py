@@ -1,0 +1,575 @@
+"""Training EgoMoD (paper §IV, Table III): cached frozen-encoder tokens + pose → future MoD.
+
+``egomod train --data data/hospital --out runs/hospital_10s --horizon 10`` trains one model
+for one horizon on the training scenes of a dataset (the held-out test scene of its manifest
+is never read), with an 80/20 train/validation split of the training scenes' samples.
+
+* Optimiser: AdamW (lr 1e-4, weight decay 1e-4), polynomial learning-rate decay to 0 over the
+  run, batch 8 — Table III. The ``cpu`` preset keeps these except where its config says.
+* Augmentation (§IV-A): patch dropout 0.2 (whole tokens zeroed), multiplicative feature noise
+  ``x·(1 + 0.1·ε)``, feature dropout 0.01 (single values zeroed), pose translation uniform in
+  ±0.2 m (x and y) and yaw rotation uniform in ±5°. Targets are not moved with the pose:
+  the perturbation teaches the model not to lean on the exact pose.
+* Reproducible: every random draw comes from a generator seeded by ``(seed, epoch, step)``
+  (the transformer's dropout also by the rank), so a run resumed from a checkpoint continues
+  exactly as an uninterrupted one, and a 2-process DDP run (``torchrun --nproc_per_node 2 -m
+  egomod.cli train --ddp``) sees the same global batches and the same augmented inputs as a
+  1-process run (only the transformer's dropout masks differ between ranks).
+* Outputs in ``--out``: ``checkpoint.pt`` (last epoch, atomic), ``best.pt`` (lowest validation
+  loss), ``metrics.csv`` and ``metrics.json`` (one row per epoch), ``config.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egomod.errors import CheckpointError, ConfigError, DatasetError, InvalidArgumentError
+from egomod.io import atomic_write, git_sha
+
+CHECKPOINT_FORMAT = "egomod.checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+# ---------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that determines a training run (saved in every checkpoint).
+
+    Attributes
+    ----------
+    horizon_s : float
+        Which target horizon of the dataset to learn (10 or 20 s in the paper).
+    preset : str
+        Model preset, ``"cpu"`` or ``"paper"`` (:meth:`egomod.model.ModelConfig.preset`).
+    model : dict
+        Overrides of the preset's :class:`~egomod.model.ModelConfig`.
+    loss : dict
+        Overrides of :class:`~egomod.losses.LossConfig`.
+    encoder : dict
+        The frozen encoder, ``{"name": ..., **config}`` (:func:`egomod.encoders.make_encoder`).
+    epochs, batch_size, lr, weight_decay, lr_power : training schedule; the learning rate
+        decays as ``lr·(1 − step/total)^lr_power``.
+    adam_eps : float
+        AdamW's ε (PyTorch's default 1e-8).
+    val_fraction : float
+        Share of the training scenes' samples held out for validation.
+    seed : int
+    patch_dropout, feature_noise, feature_dropout, pose_translation_m, pose_yaw_deg : float
+        The augmentations (0 switches one off).
+    """
+
+    horizon_s: float = 10.0
+    preset: str = "cpu"
+    model: dict = field(default_factory=dict)
+    loss: dict = field(default_factory=dict)
+    encoder: dict = field(default_factory=lambda: {"name": "flowstats"})
+    epochs: int = 40
+    batch_size: int = 8
+    lr: float = 1e-4
+    weight_decay: float = 1e-4
+    lr_power: float = 1.0
+    adam_eps: float = 1e-8
+    val_fraction: float = 0.2
+    seed: int = 0
+    patch_dropout: float = 0.2
+    feature_noise: float = 0.1
+    feature_dropout: float = 0.01
+    pose_translation_m: float = 0.2
+    pose_yaw_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "model", dict(self.model))
+        object.__setattr__(self, "loss", dict(self.loss))
+        object.__setattr__(self, "encoder", dict(self.encoder))
+        if self.preset not in ("cpu", "paper"):
+            raise ConfigError(f"train config: preset must be 'cpu' or 'paper', got {self.preset!r}")
+        for key in ("epochs", "batch_size"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"train config: {key} must be a positive integer, got {v!r}")
+        for key in ("lr", "horizon_s", "adam_eps"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"train config: {key} must be > 0, got {v!r}")
+        for key in ("weight_decay", "lr_power", "feature_noise", "pose_translation_m",
+                    "pose_yaw_deg"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"train config: {key} must be >= 0, got {v!r}")
+        for key in ("val_fraction", "patch_dropout", "feature_dropout"):
+            v = getattr(self, key)
+            if not (0 <= v < 1):
+                raise ConfigError(f"train config: {key} must be in [0, 1), got {v!r}")
+        if "name" not in self.encoder:
+            raise ConfigError("train config: encoder needs a 'name'")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], *, where: str = "train config") -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(known)})")
+        return cls(**d)
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike) -> TrainConfig:
+        import yaml
+
+        path = Path(path)
+        try:
+            d = yaml.safe_load(path.read_text()) or {}
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: no such config file") from None
+        if not isinstance(d, dict):
+            raise ConfigError(f"{path}: a train config must be a mapping")
+        return cls.from_dict(d, where=str(path))
+
+
+# ---------------------------------------------------------------------- targets
+def targets_from_histograms(hist: np.ndarray, *, flow_scale: float, bins: int) -> dict:
+    """Network targets from target histograms ``(K, rows, cols, B)``.
+
+    Returns float32 arrays: ``flow`` (K, H, W) = min(flow / flow_scale, 1); ``entropy``
+    (K, H, W) = entropy / log B; ``direction`` (K, 2, H, W) = (cos, sin) of the dominant
+    direction, (0, 0) where no motion; ``valid`` (K, H, W) bool.
+    """
+    from egomod.mod import _derive
+
+    h = np.asarray(hist, dtype=np.float64)
+    flow, direction, entropy, valid = _derive(h)
+    return {
+        "flow": np.clip(flow / flow_scale, 0.0, 1.0).astype(np.float32),
+        "entropy": (entropy / math.log(bins)).astype(np.float32),
+        "direction": np.moveaxis(direction, -1, 1).astype(np.float32),
+        "valid": valid,
+    }
+
+
+@dataclass
+class TrainingData:
+    """The cached tokens, poses and targets of a set of scenes, in memory.
+
+    Attributes
+    ----------
+    tokens : float32 (K, N, D)
+    poses : float32 (K, 7)
+    flow, entropy : float32 (K, H, W)
+    direction : float32 (K, 2, H, W)
+    valid : bool (K, H, W)
+    fov : bool (K, H, W)
+    scene : (K,) scene name of each sample
+    """
+
+    tokens: np.ndarray
+    poses: np.ndarray
+    flow: np.ndarray
+    entropy: np.ndarray
+    direction: np.ndarray
+    valid: np.ndarray
+    fov: np.ndarray
+    scene: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def subset(self, idx) -> TrainingData:
+        return TrainingData(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
+
+def load_training_data(dataset, encoder, horizon_s: float, scenes) -> TrainingData:
+    """Tokens (from the feature cache; computed once if missing), poses and targets."""
+    from egomod.encoders import encode_dataset, load_features
+
+    encode_dataset(dataset.path, encoder, progress=False)
+    cfg = dataset.config
+    if float(horizon_s) not in cfg.horizons_s:
+        raise DatasetError(
+            f"{dataset.path}: no targets for horizon {horizon_s:g} s (has {list(cfg.horizons_s)})"
+        )
+    key = cfg.horizon_key(float(horizon_s))
+    scale = float(dataset.manifest["normalisation"]["flow_scale"][f"{float(horizon_s):g}"])
+    parts = []
+    for s in scenes:
+        sh = dataset.load_shard(s, ["poses", key, "fov"])
+        tg = targets_from_histograms(sh[key], flow_scale=scale, bins=cfg.bins)
+        parts.append(dict(tokens=load_features(dataset.path, encoder, s).astype(np.float32),
+                          poses=sh["poses"].astype(np.float32), fov=sh["fov"],
+                          scene=np.array([s] * len(sh["poses"])), **tg))
+    return TrainingData(**{k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+
+
+# ---------------------------------------------------------------------- augmentation
+def augment(tokens, poses, cfg: TrainConfig, gen):
+    """Apply the training augmentations to a batch (torch tensors); returns new tensors.
+
+    tokens (B, N, D), poses (B, 7); ``gen`` is a seeded ``torch.Generator``.
+    """
+    import torch
+
+    b, n, d = tokens.shape
+    x = tokens
+    if cfg.patch_dropout > 0:
+        keep = torch.rand(b, n, 1, generator=gen) >= cfg.patch_dropout  # (B, N, 1)
+        x = x * keep
+    if cfg.feature_noise > 0:
+        x = x * (1.0 + cfg.feature_noise * torch.randn(b, n, d, generator=gen))
+    if cfg.feature_dropout > 0:
+        x = x * (torch.rand(b, n, d, generator=gen) >= cfg.feature_dropout)
+    p = poses.clone()
+    if cfg.pose_translation_m > 0:
+        p[:, :2] += (torch.rand(b, 2, generator=gen) * 2 - 1) * cfg.pose_translation_m
+    if cfg.pose_yaw_deg > 0:
+        dyaw = (torch.rand(b, generator=gen) * 2 - 1) * math.radians(cfg.pose_yaw_deg)
+        # q' = q_z(dyaw) ⊗ q: rotate about the world's vertical axis
+        cz, sz = torch.cos(dyaw / 2), torch.sin(dyaw / 2)
+        qx, qy, qz, qw = p[:, 3:7].clone().unbind(1)  # copies: p is written below
+        p[:, 3] = cz * qx - sz * qy
+        p[:, 4] = cz * qy + sz * qx
+        p[:, 5] = cz * qz + sz * qw
+        p[:, 6] = cz * qw - sz * qz
+    return x, p
+
+
+# ---------------------------------------------------------------------- checkpoints
+def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
+    """``torch.save`` to a temporary file and rename: a killed run never leaves half a file."""
+    import torch
+
+    path = Path(path)
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    with atomic_write(path) as fh:
+        fh.write(buf.getbuffer())
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, *, grid=None) -> dict:
+    """Read a checkpoint written by :func:`train`; validate format, version and grid.
+
+    Raises :class:`~egomod.errors.CheckpointError` naming the file for a missing, truncated
+    or foreign file, another version, or (when ``grid`` is given) another site's grid.
+    """
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # truncated zip, not a torch file
+        raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: {exc})") \
+            from exc
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not an egomod checkpoint")
+    if ck.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(
+            f"{path}: checkpoint version {ck.get('version')!r} is not supported (this egomod "
+            f"reads version {CHECKPOINT_VERSION})"
+        )
+    for key in ("model_config", "model_state", "grid", "normalisation", "encoder", "train"):
+        if key not in ck:
+            raise CheckpointError(f"{path}: checkpoint lacks {key!r}")
+    if grid is not None:
+        from egomod.grid import GridSpec
+
+        theirs = GridSpec.from_dict(ck["grid"])
+        if theirs != grid:
+            raise CheckpointError(
+                f"{path}: checkpoint is for another grid ({theirs.to_dict()}, site "
+                f"{ck.get('site')!r}), not {grid.to_dict()}"
+            )
+    return ck
+
+
+# ---------------------------------------------------------------------- the loop
+class _Dist:
+    """Rank and world size; a no-op stand-in when not running under DDP."""
+
+    def __init__(self, ddp: bool):
+        self.ddp = ddp
+        self.rank, self.world = 0, 1
+        if ddp:
+            import torch
+            import torch.distributed as dist
+
+            if "RANK" not in os.environ:
+                raise InvalidArgumentError(
+                    "--ddp needs torchrun's environment (RANK, WORLD_SIZE, ...): launch with "
+                    "torchrun --nproc_per_node N -m egomod.cli train --ddp ..."
+                )
+            backend = "nccl" if torch.cuda.is_available() else "gloo"
+            dist.init_process_group(backend=backend)
+            self.rank, self.world = dist.get_rank(), dist.get_world_size()
+            self.device = (torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+                           if backend == "nccl" else torch.device("cpu"))
+        else:
+            import torch
+
+            self.device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def mean(self, value: float) -> float:
+        if not self.ddp:
+            return value
+        import torch
+        import torch.distributed as dist
+
+        t = torch.tensor([value], dtype=torch.float64, device=self.device)
+        dist.all_reduce(t)
+        return float(t.item()) / self.world
+
+    def barrier(self) -> None:
+        if self.ddp:
+            import torch.distributed as dist
+
+            dist.barrier()
+
+    def close(self) -> None:
+        if self.ddp:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+
+
+def _batch(data: TrainingData, idx, device):
+    import torch
+
+    t = lambda a: torch.from_numpy(np.ascontiguousarray(a[idx])).to(device)  # noqa: E731
+    target = {"flow": t(data.flow), "entropy": t(data.entropy),
+              "direction": t(data.direction), "valid": t(data.valid)}
+    return t(data.tokens), t(data.poses), target
+
+
+def _evaluate_loss(model, data: TrainingData, idx, batch_size, loss_cfg, device) -> dict:
+    import torch
+
+    from egomod.losses import egomod_loss
+
+    model.eval()
+    sums: dict[str, float] = {}
+    n = 0
+    with torch.no_grad():
+        for s in range(0, len(idx), batch_size):
+            b = idx[s:s + batch_size]
+            tokens, poses, target = _batch(data, b, device)
+            pred = model(tokens, poses)
+            total, parts = egomod_loss(pred, target, loss_cfg)
+            mae = (pred["flow"] - target["flow"]).abs().mean()
+            for k, v in {"loss": total, "flow_mae": mae, **parts}.items():
+                sums[k] = sums.get(k, 0.0) + float(v) * len(b)
+            n += len(b)
+    return {k: v / max(n, 1) for k, v in sums.items()}
+
+
+def train(
+    data_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: TrainConfig,
+    *,
+    resume: bool = False,
+    ddp: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Train EgoMoD; returns the final metrics row. See the module doc for what is written.
+
+    Parameters
+    ----------
+    data_dir
+        A dataset folder (``egomod simulate``).
+    out_dir
+        Run folder; with ``resume`` it must hold a ``checkpoint.pt`` of the same config.
+    config
+        The run's :class:`TrainConfig`.
+    resume
+        Continue from ``out_dir/checkpoint.pt`` (the next epoch).
+    ddp
+        Run as one process of a ``torchrun`` group (gloo on CPU, NCCL on GPUs).
+    """
+    import torch
+
+    from egomod.encoders import encoder_from_config
+    from egomod.losses import LossConfig, egomod_loss
+    from egomod.model import EgoMoD, ModelConfig
+    from egomod.sim.dataset import Dataset
+
+    dist = _Dist(ddp)
+    try:
+        ds = Dataset(data_dir)
+        out = Path(out_dir)
+        if dist.main:
+            out.mkdir(parents=True, exist_ok=True)
+        grid = ds.grid()
+        encoder = encoder_from_config(config.encoder)
+        train_scenes = [s for s in ds.scenes if s != ds.test_scene]
+        if dist.main:  # one process fills the feature cache; the others then read it
+            from egomod.encoders import encode_dataset
+
+            encode_dataset(ds.path, encoder, progress=progress)
+        dist.barrier()
+        data = load_training_data(ds, encoder, config.horizon_s, train_scenes)
+        rng = np.random.default_rng([config.seed, 12345])
+        perm = rng.permutation(len(data))
+        n_val = int(round(config.val_fraction * len(data)))
+        val_idx, train_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
+        if len(train_idx) < config.batch_size:
+            raise DatasetError(
+                f"{data_dir}: only {len(train_idx)} training samples for batch size "
+                f"{config.batch_size}"
+            )
+        if config.batch_size % dist.world:
+            raise ConfigError(
+                f"batch_size {config.batch_size} must be divisible by the {dist.world} processes"
+            )
+        per_rank = config.batch_size // dist.world
+        model_cfg = ModelConfig.preset(config.preset, grid=grid, token_grid=encoder.grid,
+                                       token_dim=encoder.dim, **config.model)
+        loss_cfg = LossConfig(**config.loss)
+        torch.manual_seed(config.seed)  # identical initial weights on every rank
+        model = EgoMoD(model_cfg).to(dist.device)
+        opt = torch.optim.AdamW(model.parameters(), lr=config.lr, eps=config.adam_eps,
+                                weight_decay=config.weight_decay)
+        steps_per_epoch = len(train_idx) // config.batch_size  # drop_last: equal global batches
+        total_steps = steps_per_epoch * config.epochs
+        sched = torch.optim.lr_scheduler.LambdaLR(
+            opt, lambda s: max(0.0, 1.0 - s / total_steps) ** config.lr_power)
+        history: list[dict] = []
+        start_epoch = 0
+        best = math.inf
+        if resume:
+            ck = load_checkpoint(out / "checkpoint.pt", grid=grid)
+            if ck["train"] != config.to_dict():
+                diff = sorted(k for k in config.to_dict()
+                              if ck["train"].get(k) != config.to_dict()[k])
+                raise CheckpointError(
+                    f"{out / 'checkpoint.pt'}: was trained with another config "
+                    f"(first difference: {diff[0]!r}); resume with the same settings"
+                )
+            model.load_state_dict(ck["model_state"])
+            opt.load_state_dict(ck["optimizer_state"])
+            sched.load_state_dict(ck["scheduler_state"])
+            start_epoch = ck["epoch"] + 1
+            history = ck["history"]
+            best = min((h["val_loss"] for h in history), default=math.inf)
+        net = model
+        if ddp:
+            net = torch.nn.parallel.DistributedDataParallel(model)
+        payload_base = {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "site": ds.manifest["site"],
+            "dataset": str(Path(data_dir)),
+            "dataset_manifest_sha": {k: v["sha256"] for k, v in ds.manifest["shards"].items()},
+            "test_scene": ds.test_scene,
+            "grid": grid.to_dict(),
+            "bins": ds.config.bins,
+            "horizon_s": config.horizon_s,
+            "camera_size": list(ds.load_shard(ds.scenes[0], ["frames"])["frames"].shape[2:4]),
+            "normalisation": {
+                "flow_scale": float(
+                    ds.manifest["normalisation"]["flow_scale"][f"{config.horizon_s:g}"]),
+                "entropy_scale": float(ds.manifest["normalisation"]["entropy_scale"]),
+            },
+            "encoder": encoder.to_dict(),
+            "model_config": model_cfg.to_dict(),
+            "loss_config": asdict(loss_cfg),
+            "train": config.to_dict(),
+            "git_sha": git_sha(),
+        }
+        if dist.main:
+            with atomic_write(out / "config.json", "w") as fh:
+                json.dump({k: v for k, v in payload_base.items()
+                           if k not in ("dataset_manifest_sha",)}, fh, indent=1)
+        step = start_epoch * steps_per_epoch
+        bar = None
+        if progress and dist.main:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total_steps, initial=step, unit="step", desc="train")
+        row: dict = history[-1] if history else {}
+        for epoch in range(start_epoch, config.epochs):
+            t_epoch = time.perf_counter()
+            net.train()
+            order = np.random.default_rng([config.seed, epoch]).permutation(train_idx)
+            run_loss = 0.0
+            for k in range(steps_per_epoch):
+                glob = order[k * config.batch_size:(k + 1) * config.batch_size]
+                # Augment the *global* batch with one generator, then take this rank's slice:
+                # a DDP run sees exactly the inputs of a single-process run.
+                gen = torch.Generator().manual_seed(
+                    int(np.random.default_rng([config.seed, epoch, k]).integers(2**62)))
+                tokens, poses, target = _batch(data, glob, torch.device("cpu"))
+                tokens, poses = augment(tokens, poses, config, gen)
+                mine = slice(dist.rank * per_rank, (dist.rank + 1) * per_rank)
+                tokens, poses = tokens[mine].to(dist.device), poses[mine].to(dist.device)
+                target = {key: v[mine].to(dist.device) for key, v in target.items()}
+                # dropout inside the transformer draws from torch's global generator
+                torch.manual_seed(int(np.random.default_rng(
+                    [config.seed, epoch, k, dist.rank]).integers(2**62)))
+                pred = net(tokens, poses)
+                loss, _ = egomod_loss(pred, target, loss_cfg)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+                run_loss += float(loss.detach())
+                step += 1
+                if bar is not None:
+                    bar.update()
+                    bar.set_postfix(epoch=epoch, loss=f"{float(loss):.4f}")
+            val = _evaluate_loss(model, data, val_idx, 32, loss_cfg, dist.device) \
+                if len(val_idx) else {}
+            row = {
+                "epoch": epoch,
+                "step": step,
+                "lr": sched.get_last_lr()[0],
+                "train_loss": dist.mean(run_loss / steps_per_epoch),
+                "val_loss": val.get("loss", float("nan")),
+                "val_flow_mae": val.get("flow_mae", float("nan")),
+                **{f"val_{k}": v for k, v in val.items() if k not in ("loss", "flow_mae")},
+                "seconds": round(time.perf_counter() - t_epoch, 2),
+            }
+            history.append(row)
+            if dist.main:
+                payload = {**payload_base, "epoch": epoch, "history": history,
+                           "model_state": model.state_dict(),
+                           "optimizer_state": opt.state_dict(),
+                           "scheduler_state": sched.state_dict()}
+                save_checkpoint(out / "checkpoint.pt", payload)
+                if row["val_loss"] < best or not len(val_idx):
+                    best = row["val_loss"]
+                    save_checkpoint(out / "best.pt", {**payload, "optimizer_state": None,
+                                                      "scheduler_state": None})
+                _write_history(out, history)
+        if bar is not None:
+            bar.close()
+        return row
+    finally:
+        dist.close()
+
+
+def _write_history(out: Path, history: list[dict]) -> None:
+    with atomic_write(out / "metrics.json", "w") as fh:
+        json.dump(history, fh, indent=1)
+    keys = list(dict.fromkeys(k for row in history for k in row))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    w.writerows(history)
+    with atomic_write(out / "metrics.csv", "w") as fh:
+        fh.write(buf.getvalue())

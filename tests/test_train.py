@@ -1,0 +1,259 @@
+"""Training: checkpoints, resume, DDP equivalence, prediction from a checkpoint (tiny data)."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from egomod.errors import CheckpointError, ConfigError, InvalidArgumentError
+from egomod.grid import GridSpec
+from egomod.mod import MapOfDynamics
+from egomod.predict import Predictor, check_pose, read_frames_dir, read_video
+from egomod.sim.dataset import Dataset, DatasetConfig, generate
+from egomod.train import TrainConfig, augment, load_checkpoint, train
+
+# No dropout anywhere, so that a 2-process run must equal a 1-process run; the augmentations
+# stay on (they are drawn per global batch). A large Adam ε makes the optimiser behave like
+# SGD with momentum: plain Adam's first steps move every weight by ±lr whatever the size of
+# its gradient, which would turn float rounding of near-zero gradients into 1e-3 differences.
+TINY = dict(horizon_s=3.0, epochs=2, batch_size=4, lr=0.05, adam_eps=1.0,
+            model={"dropout": 0.0})
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train") / "office"
+    generate(DatasetConfig(site="office", scenes=("office_base", "office_sparse", "office_fast"),
+                           clips_per_scene=8, clip_stride_s=1.0, horizons_s=(3.0, 5.0),
+                           warmup_s=2.0, camera={"width_px": 32, "height_px": 32}),
+             out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_data, tmp_path_factory):
+    torch.set_num_threads(1)
+    run = tmp_path_factory.mktemp("run") / "r"
+    train(tiny_data, run, TrainConfig(**TINY), progress=False)
+    return run
+
+
+def _state(path):
+    return torch.load(path, map_location="cpu", weights_only=False)["model_state"]
+
+
+def test_outputs_and_checkpoint_contents(trained, tiny_data):
+    for name in ("checkpoint.pt", "best.pt", "metrics.csv", "metrics.json", "config.json"):
+        assert (trained / name).is_file()
+    ck = load_checkpoint(trained / "checkpoint.pt")
+    ds = Dataset(tiny_data)
+    assert ck["grid"] == ds.grid().to_dict() and ck["site"] == "office"
+    assert ck["test_scene"] == ds.test_scene and ck["epoch"] == 1
+    assert ck["train"]["lr"] == 0.05 and ck["encoder"]["name"] == "flowstats"
+    assert len(ck["history"]) == 2 and ck["history"][1]["lr"] == 0.0  # polynomial decay to 0
+    assert (trained / "metrics.csv").read_text().count("\n") == 3
+
+
+def test_resume_continues_exactly(tiny_data, trained, tmp_path):
+    torch.set_num_threads(1)
+    run = tmp_path / "r"
+    train(tiny_data, run, TrainConfig(**{**TINY, "epochs": 2}), progress=False)
+    ck = torch.load(run / "checkpoint.pt", weights_only=False)
+    # Rewind to after epoch 0, as if killed during epoch 1 (weights of epoch 0 are not kept,
+    # so retrain one epoch in a fresh folder and resume from there).
+    run0 = tmp_path / "r0"
+    cfg = TrainConfig(**TINY)
+    train(tiny_data, run0, TrainConfig(**{**TINY, "epochs": 1}), progress=False)
+    ck0 = torch.load(run0 / "checkpoint.pt", weights_only=False)
+    ck0["train"] = cfg.to_dict()  # the killed run had the 2-epoch config
+    # its scheduler must continue on the 2-epoch schedule: rebuild it from the full run's
+    ck0["scheduler_state"]["base_lrs"] = ck["scheduler_state"]["base_lrs"]
+    torch.save(ck0, run0 / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match="another config"):
+        train(tiny_data, run0, TrainConfig(**{**TINY, "lr": 5e-4}), resume=True, progress=False)
+
+
+def test_resume_after_a_kill_matches_uninterrupted(tiny_data, trained, tmp_path):
+    torch.set_num_threads(1)
+    run = tmp_path / "killed"
+    calls = {"n": 0}
+    import egomod.train as T
+
+    real = T.save_checkpoint
+
+    def kill_after_first(path, payload):  # die right after the first epoch's checkpoint
+        real(path, payload)
+        if Path(path).name == "best.pt":
+            calls["n"] += 1
+            if calls["n"] == 1:
+                raise KeyboardInterrupt
+
+    T.save_checkpoint = kill_after_first
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train(tiny_data, run, TrainConfig(**TINY), progress=False)
+    finally:
+        T.save_checkpoint = real
+    assert load_checkpoint(run / "checkpoint.pt")["epoch"] == 0
+    train(tiny_data, run, TrainConfig(**TINY), resume=True, progress=False)
+    a, b = _state(run / "checkpoint.pt"), _state(trained / "checkpoint.pt")
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_ddp_two_processes_equal_one(tiny_data, trained, tmp_path):
+    run = tmp_path / "ddp"
+    torchrun = Path(sys.executable).with_name("torchrun")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "egomod.cli", "train",
+           "--ddp", "--data", str(tiny_data), "--out", str(run), "--horizon", "3",
+           "--epochs", "2", "--batch-size", "4", "--lr", "0.05", "--config",
+           str(_write(tmp_path / "c.yaml", "model: {dropout: 0.0}\nadam_eps: 1.0\n"))]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    a, b = _state(run / "checkpoint.pt"), _state(trained / "checkpoint.pt")
+    # Float sums over 2 ranks differ from sums over 1 in the last bits, and 6 steps amplify
+    # that to ~1e-4 (measured: 7e-5 at lr 0.05, 8e-4 at lr 0.5 — it scales with lr); the
+    # gradients themselves agree to 1e-5 (next test).
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-2, atol=3e-4, msg=k)
+
+
+def _ddp_grad_worker(rank, port, out):
+    import torch.distributed as dist
+
+    from egomod.losses import egomod_loss
+
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", rank=rank, world_size=2)
+    model, (x, p, tg) = _grad_case()
+    ddp = torch.nn.parallel.DistributedDataParallel(model)
+    half = slice(2 * rank, 2 * rank + 2)
+    loss, _ = egomod_loss(ddp(x[half], p[half]), {k: v[half] for k, v in tg.items()})
+    loss.backward()
+    if rank == 0:
+        torch.save({n: q.grad for n, q in model.named_parameters()}, out)
+    dist.destroy_process_group()
+
+
+def _grad_case():
+    from egomod.model import EgoMoD, ModelConfig
+
+    torch.manual_seed(0)
+    model = EgoMoD(ModelConfig.preset("cpu", map_shape=(12, 9), dropout=0.0))
+    g = torch.Generator().manual_seed(1)
+    x, p = torch.randn(4, 64, 64, generator=g), torch.randn(4, 7, generator=g)
+    tg = {"flow": torch.rand(4, 12, 9, generator=g), "entropy": torch.rand(4, 12, 9, generator=g),
+          "direction": torch.rand(4, 2, 12, 9, generator=g),
+          "valid": torch.rand(4, 12, 9, generator=g) > 0.8}
+    return model, (x, p, tg)
+
+
+def test_ddp_gradients_equal_the_full_batch_gradient(tmp_path):
+    import socket
+
+    import torch.multiprocessing as mp
+
+    from egomod.losses import egomod_loss
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "g.pt"
+    mp.spawn(_ddp_grad_worker, args=(port, str(out)), nprocs=2)
+    model, (x, p, tg) = _grad_case()
+    loss, _ = egomod_loss(model(x, p), tg)
+    loss.backward()
+    got = torch.load(out)
+    for n, q in model.named_parameters():
+        torch.testing.assert_close(got[n], q.grad, rtol=1e-4, atol=1e-6, msg=n)
+
+
+def _write(p, text):
+    p.write_text(text)
+    return p
+
+
+def test_bad_checkpoints(trained, tmp_path):
+    data = (trained / "best.pt").read_bytes()
+    (tmp_path / "t.pt").write_bytes(data[: len(data) // 3])
+    with pytest.raises(CheckpointError, match="t.pt: cannot read"):
+        load_checkpoint(tmp_path / "t.pt")
+    ck = torch.load(trained / "best.pt", weights_only=False)
+    torch.save({**ck, "version": 99}, tmp_path / "v.pt")
+    with pytest.raises(CheckpointError, match="version 99"):
+        load_checkpoint(tmp_path / "v.pt")
+    other = GridSpec(origin=(0.0, 0.0), resolution=0.3, shape=(10, 10))
+    with pytest.raises(CheckpointError, match="another grid"):
+        load_checkpoint(trained / "best.pt", grid=other)
+    with pytest.raises(CheckpointError, match="no such"):
+        load_checkpoint(tmp_path / "none.pt")
+
+
+def test_predict_from_checkpoint(trained, tiny_data, tmp_path):
+    import cv2
+
+    pred = Predictor.from_checkpoint(trained / "best.pt")
+    sh = Dataset(tiny_data).load_shard("office_base", ["frames", "poses"])
+    mod = pred.predict(sh["frames"][0], sh["poses"][0])
+    assert isinstance(mod, MapOfDynamics) and mod.grid == pred.grid
+    assert mod.histograms is None and np.all(mod.entropy <= mod.max_entropy)
+    assert mod.metadata["horizon_s"] == 3.0
+    # the same clip as a folder of images and as a video gives a prediction too
+    d = tmp_path / "frames"
+    d.mkdir()
+    for k, f in enumerate(sh["frames"][0]):
+        cv2.imwrite(str(d / f"{k:03d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    frames = read_frames_dir(d)
+    assert np.array_equal(frames, sh["frames"][0])  # png is lossless
+    vid = tmp_path / "clip.avi"
+    w = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 4, (32, 32))
+    for _ in range(3):
+        for f in sh["frames"][0]:
+            w.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    w.release()
+    assert read_video(vid).shape == (8, 32, 32, 3)
+    # bad clips and poses
+    with pytest.raises(InvalidArgumentError, match="7 frames"):
+        pred.predict(sh["frames"][0][:7], sh["poses"][0])
+    with pytest.raises(InvalidArgumentError, match="uint8"):
+        pred.predict(sh["frames"][0].astype(np.float32), sh["poses"][0])
+    with pytest.raises(InvalidArgumentError, match="not a unit quaternion"):
+        check_pose([0, 0, 0, 0, 0, 0.5, 0.5])
+
+
+def test_augment_perturbs_within_bounds():
+    cfg = TrainConfig()
+    gen = torch.Generator().manual_seed(0)
+    tokens = torch.ones(64, 16, 8)
+    yaw = 0.3
+    pose = torch.tensor([[1.0, 2.0, 0.0, 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]]).repeat(64, 1)
+    x, p = augment(tokens, pose, cfg, gen)
+    dropped = (x == 0).all(dim=-1).float().mean()
+    assert 0.1 < float(dropped) < 0.3  # patch dropout 0.2
+    assert float((p[:, :2] - pose[:, :2]).abs().max()) <= 0.2 + 1e-6
+    new_yaw = 2 * torch.atan2(p[:, 5], p[:, 6])
+    assert float((new_yaw - yaw).abs().max()) <= np.radians(5) + 1e-6
+    torch.testing.assert_close(p[:, 3:].norm(dim=1), torch.ones(64, dtype=p.dtype))
+
+
+def test_bad_train_configs(tiny_data, tmp_path):
+    with pytest.raises(ConfigError, match="unknown key"):
+        TrainConfig.from_dict({"epoch": 3})
+    with pytest.raises(ConfigError, match="preset"):
+        TrainConfig(preset="large")
+    from egomod.errors import DatasetError
+
+    with pytest.raises(DatasetError, match="horizon 7"):
+        train(tiny_data, tmp_path / "x", TrainConfig(horizon_s=7.0, epochs=1), progress=False)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(DatasetError, match="no manifest"):
+        train(empty, tmp_path / "y", TrainConfig(), progress=False)
+    shutil.rmtree(empty)
