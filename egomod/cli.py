@@ -11,6 +11,7 @@ Sub-commands (one module does the work for each; this file only parses and repor
     torchrun --nproc_per_node 2 -m egomod.cli train --ddp --data ... --out ...
     egomod predict --checkpoint CK (--clip CLIP.npz | --video FILE | --frames DIR)
                    [--pose x,y,z,qx,qy,qz,qw] --out mod.npz [--plot mod.png] [--rerun out.rrd]
+    egomod evaluate --data data/hospital --checkpoint 10=CK10 --checkpoint 20=CK20 --out DIR
 
 Errors of the package (:class:`~egomod.errors.EgoModError`) and bad arguments are reported as
 one line on stderr, ``egomod: error: ...``, with exit status 2 — never a traceback.
@@ -147,7 +148,39 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", required=True, type=Path, metavar="MOD.npz")
     pr.add_argument("--plot", type=Path, metavar="PNG")
     pr.add_argument("--rerun", type=Path, metavar="RRD")
+    ev = sub.add_parser("evaluate", help="the paper's Table I and II on the held-out scene")
+    ev.add_argument("--data", required=True, type=Path, metavar="DIR")
+    ev.add_argument("--checkpoint", action="append", default=[], metavar="T=CK",
+                    help="horizon [s] = checkpoint, once per horizon (e.g. 10=runs/h10/best.pt)")
+    ev.add_argument("--out", required=True, type=Path, metavar="DIR")
+    ev.add_argument("--no-plot", action="store_true", help="skip the qualitative PNG")
     return p
+
+
+def _cmd_evaluate(args) -> int:
+    from egomod.evaluate import evaluate
+
+    cks = {}
+    for item in args.checkpoint:
+        h, sep, path = item.partition("=")
+        try:
+            hv = float(h)
+        except ValueError:
+            hv = float("nan")
+        if not sep or not path or not math.isfinite(hv):
+            raise InvalidArgumentError(f"--checkpoint must be HORIZON=PATH, got {item!r}")
+        cks[hv] = path
+    import shlex
+
+    result = evaluate(args.data, cks, args.out, qualitative=not args.no_plot,
+                      command=" ".join(shlex.quote(a) for a in ["egomod", *args.argv]))
+    print((args.out / "table1.md").read_text())
+    if "table2" in result:
+        print((args.out / "table2.md").read_text())
+    print(f"wrote {args.out}/table1.md|csv|json"
+          + (", table2.md|csv|json, qualitative.png" if "table2" in result else "")
+          + ", ood_statistics.md")
+    return 0
 
 
 def _cmd_train(args) -> int:
@@ -371,6 +404,7 @@ COMMANDS = {
     ("cameras", None): _cmd_cameras,
     ("train", None): _cmd_train,
     ("predict", None): _cmd_predict,
+    ("evaluate", None): _cmd_evaluate,
 }
 
 
@@ -378,6 +412,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``egomod`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(argv) if argv is not None else sys.argv[1:]
     key = (args.command, getattr(args, f"{args.command}_command", None))
     try:
         return COMMANDS[key](args)

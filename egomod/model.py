@@ -189,7 +189,7 @@ class ModelConfig:
         name : {"paper", "cpu"}
             ``"paper"``: V-JEPA 2 ViT-G/384 tokens (g 48, D 1408), P 256, decoder
             (128, 64, 32). ``"cpu"``: the default ``flowstats`` encoder's tokens (g 8, D 64),
-            P 64, decoder (64, 32, 16), sized to train on a 2-core CPU in minutes. Both keep
+            P 64, decoder (32, 16, 8), sized to train on a 2-core CPU in minutes. Both keep
             the paper's transformer (2 layers, 8 heads, FF 512, dropout 0.2) and pose MLP.
         map_shape : (int, int), optional
             ``(H, W)`` of the site grid.
@@ -210,7 +210,7 @@ class ModelConfig:
                 "token_grid": 8,
                 "token_dim": 64,
                 "proj_dim": 64,
-                "decoder_channels": (64, 32, 16),
+                "decoder_channels": (32, 16, 8),
             },
         }
         if name not in presets:
