@@ -1,4 +1,4 @@
-"""Regenerate the office's ground-truth Map of Dynamics, ``maps/office/mod.npz`` (+ ``mod.png``).
+"""Regenerate the office's ground-truth Map of Dynamics, ``maps/office/mod_ground_truth.npz``.
 
 Simulates ``maps/office/scenes/office_base.yaml`` on JuPedSim (seed 0, 60 s warm-up, then
 300 s recorded at 10 Hz), accumulates the trajectories into an 8-bin MoD on the office raster's
@@ -33,7 +33,8 @@ def main(argv=None) -> int:
     p.add_argument("--scene", default="office_base", help="scene file stem (default %(default)s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=300.0, help="recorded seconds after warm-up")
-    p.add_argument("--out", type=Path, default=None, help="default: maps/office/mod.npz")
+    p.add_argument("--out", type=Path, default=None,
+                   help="default: maps/office/mod_ground_truth.npz")
     p.add_argument("--check", action="store_true", help="print the dominant flow at the doors")
     p.add_argument("--progress", action="store_true")
     args = p.parse_args(argv)
@@ -68,7 +69,7 @@ def main(argv=None) -> int:
             "generator": "examples/office_ground_truth.py",
         },
     )
-    out = args.out or site / "mod.npz"
+    out = args.out or site / "mod_ground_truth.npz"
     mod.save(out)
     fig = plot_mod(mod, occupied=occ.occupied,
                    title=f"office ground truth: {scene.name}, seed {args.seed}, "

@@ -190,7 +190,7 @@ def test_the_shipped_office_mod_carries_its_provenance():
     from egomod.mod import MapOfDynamics
     from egomod.paths import resolve_site
 
-    mod = MapOfDynamics.load(resolve_site("office") / "mod.npz")
+    mod = MapOfDynamics.load(resolve_site("office") / "mod_ground_truth.npz")
     m = mod.metadata
     assert m["scene_file"] == "maps/office/scenes/office_base.yaml"
     assert (m["seed"], m["duration_s"], m["record_rate_hz"]) == (0, 300.0, 10.0)
