@@ -29,12 +29,13 @@ import math
 import os
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
+from egomod.config import from_mapping
 from egomod.errors import CheckpointError, ConfigError, DatasetError, InvalidArgumentError
 from egomod.io import atomic_write, git_sha
 
@@ -86,16 +87,7 @@ def _canonical_json(d: Mapping[str, Any]) -> str:
 
 def _config_from_mapping(cls, d: Mapping[str, Any], where: str):
     """Build the frozen dataclass ``cls`` from ``d``; unknown keys are a ConfigError."""
-    if not isinstance(d, Mapping):
-        raise ConfigError(f"{where}: must be a mapping, got {type(d).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(known)})")
-    try:
-        return cls(**dict(d))
-    except TypeError as exc:  # e.g. a list where a number belongs
-        raise ConfigError(f"{where}: {exc}") from None
+    return from_mapping(cls, d, where=where)
 
 
 # ---------------------------------------------------------------------- the interface

@@ -26,6 +26,7 @@ from typing import Any
 
 import torch
 
+from egomod.config import from_mapping
 from egomod.errors import ConfigError, InvalidArgumentError
 
 __all__ = [
@@ -82,16 +83,7 @@ class LossConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], *, where: str = "loss config") -> LossConfig:
         """Build from a mapping; unknown keys are a :class:`~egomod.errors.ConfigError`."""
-        if not isinstance(d, Mapping):
-            raise ConfigError(f"{where}: must be a mapping, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(known)})")
-        try:
-            return cls(**dict(d))
-        except ConfigError as e:
-            raise ConfigError(f"{where}: {e}") from None
+        return from_mapping(cls, d, where=where)
 
 
 # ---------------------------------------------------------------------- checks

@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from egomod.config import from_mapping
 from egomod.errors import ConfigError, InvalidArgumentError
 from egomod.grid import GridSpec
 
@@ -251,18 +252,7 @@ class ModelConfig:
         ConfigError
             ``d`` is not a mapping, has an unknown key, lacks ``map_shape`` or has a bad value.
         """
-        if not isinstance(d, Mapping):
-            raise ConfigError(f"{where}: must be a mapping, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(known)})")
-        if "map_shape" not in d:
-            raise ConfigError(f"{where}: missing key 'map_shape'")
-        try:
-            return cls(**dict(d))
-        except ConfigError as e:
-            raise ConfigError(f"{where}: {e}") from None
+        return from_mapping(cls, d, where=where, required=("map_shape",))
 
     def with_map_shape(self, map_shape: tuple[int, int]) -> ModelConfig:
         """The same configuration for another site grid."""

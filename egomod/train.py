@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from egomod.config import from_mapping, load_yaml_mapping
 from egomod.errors import CheckpointError, ConfigError, DatasetError, InvalidArgumentError
 from egomod.io import atomic_write, git_sha
 
@@ -118,24 +119,11 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], *, where: str = "train config") -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(known)})")
-        return cls(**d)
+        return from_mapping(cls, d, where=where)
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike) -> TrainConfig:
-        import yaml
-
-        path = Path(path)
-        try:
-            d = yaml.safe_load(path.read_text()) or {}
-        except FileNotFoundError:
-            raise ConfigError(f"{path}: no such config file") from None
-        if not isinstance(d, dict):
-            raise ConfigError(f"{path}: a train config must be a mapping")
-        return cls.from_dict(d, where=str(path))
+        return cls.from_dict(load_yaml_mapping(path, what="train config"), where=str(path))
 
 
 # ---------------------------------------------------------------------- targets

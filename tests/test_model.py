@@ -195,7 +195,7 @@ def test_config_round_trip_through_json():
 def test_config_errors():
     with pytest.raises(ConfigError, match="unknown key.*layer_count"):
         ModelConfig.from_dict({"map_shape": [4, 4], "layer_count": 3})
-    with pytest.raises(ConfigError, match="missing key 'map_shape'"):
+    with pytest.raises(ConfigError, match=r"missing key\(s\) \['map_shape'\]"):
         ModelConfig.from_dict({"layers": 2})
     with pytest.raises(ConfigError, match="unknown model preset 'gpu'"):
         ModelConfig.preset("gpu", map_shape=(4, 4))

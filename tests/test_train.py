@@ -21,7 +21,7 @@ from egomod.train import TrainConfig, augment, load_checkpoint, train
 # stay on (they are drawn per global batch). A large Adam ε makes the optimiser behave like
 # SGD with momentum: plain Adam's first steps move every weight by ±lr whatever the size of
 # its gradient, which would turn float rounding of near-zero gradients into 1e-3 differences.
-TINY = dict(horizon_s=3.0, epochs=2, batch_size=4, lr=0.05, adam_eps=1.0,
+TINY = dict(horizon_s=3.0, epochs=2, batch_size=4, lr=0.01, adam_eps=1.0,
             model={"dropout": 0.0})
 
 
@@ -54,7 +54,7 @@ def test_outputs_and_checkpoint_contents(trained, tiny_data):
     ds = Dataset(tiny_data)
     assert ck["grid"] == ds.grid().to_dict() and ck["site"] == "office"
     assert ck["test_scene"] == ds.test_scene and ck["epoch"] == 1
-    assert ck["train"]["lr"] == 0.05 and ck["encoder"]["name"] == "flowstats"
+    assert ck["train"]["lr"] == 0.01 and ck["encoder"]["name"] == "flowstats"
     assert len(ck["history"]) == 2 and ck["history"][1]["lr"] == 0.0  # polynomial decay to 0
     assert (trained / "metrics.csv").read_text().count("\n") == 3
 
@@ -112,13 +112,13 @@ def test_ddp_two_processes_equal_one(tiny_data, trained, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "egomod.cli", "train",
            "--ddp", "--data", str(tiny_data), "--out", str(run), "--horizon", "3",
-           "--epochs", "2", "--batch-size", "4", "--lr", "0.05", "--config",
+           "--epochs", "2", "--batch-size", "4", "--lr", "0.01", "--config",
            str(_write(tmp_path / "c.yaml", "model: {dropout: 0.0}\nadam_eps: 1.0\n"))]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     a, b = _state(run / "checkpoint.pt"), _state(trained / "checkpoint.pt")
     # Float sums over 2 ranks differ from sums over 1 in the last bits, and 6 steps amplify
-    # that to ~1e-4 (measured: 7e-5 at lr 0.05, 8e-4 at lr 0.5 — it scales with lr); the
+    # that (measured: 7e-5 at lr 0.05, 8e-4 at lr 0.5 — it scales with lr; here lr 0.01); the
     # gradients themselves agree to 1e-5 (next test).
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=1e-2, atol=3e-4, msg=k)

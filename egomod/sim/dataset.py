@@ -28,12 +28,13 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from egomod.config import from_mapping, load_yaml_mapping
 from egomod.errors import ConfigError, DatasetError
 from egomod.io import atomic_write, git_sha
 from egomod.mod import DEFAULT_BINS, MapOfDynamics
@@ -137,24 +138,11 @@ class DatasetConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], *, where: str = "dataset config") -> DatasetConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(known)})")
-        return cls(**d)
+        return from_mapping(cls, d, where=where)
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike) -> DatasetConfig:
-        import yaml
-
-        path = Path(path)
-        try:
-            d = yaml.safe_load(path.read_text()) or {}
-        except FileNotFoundError:
-            raise ConfigError(f"{path}: no such config file") from None
-        if not isinstance(d, dict):
-            raise ConfigError(f"{path}: a dataset config must be a mapping")
-        return cls.from_dict(d, where=str(path))
+        return cls.from_dict(load_yaml_mapping(path, what="dataset config"), where=str(path))
 
     def horizon_key(self, h: float) -> str:
         """The array name of a horizon's targets, e.g. ``hist_10`` for 10 s."""
