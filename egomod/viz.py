@@ -127,6 +127,17 @@ def save_figure(fig, path: str | os.PathLike, *, dpi: int = 110) -> Path:
 
 
 # ---------------------------------------------------------------------- rerun
+def _save_stream(rec, stream, path: str | os.PathLike) -> Path:
+    """Flush a recording's binary stream into ``path`` atomically (temp file + rename)."""
+    rec.flush()
+    data = stream.read()
+    rec.disconnect()
+    path = Path(path)
+    with atomic_write(path) as fh:
+        fh.write(data)
+    return path
+
+
 def save_episode_rrd(path: str | os.PathLike, episode, *, application_id: str = "egomod") -> Path:
     """Log an :class:`~egomod.sim.preview.Episode` to a ``.rrd`` file (atomically).
 
@@ -178,13 +189,7 @@ def save_episode_rrd(path: str | os.PathLike, episode, *, application_id: str = 
         fov[episode.fov[k]] = (255, 200, 0, 90)
         rec.log("world/robot/fov", rr.Image(fov, draw_order=-5.0))
         rec.log("camera/rgb", rr.Image(episode.frames[k]))
-    rec.flush()
-    data = stream.read()
-    rec.disconnect()
-    path = Path(path)
-    with atomic_write(path) as fh:
-        fh.write(data)
-    return path
+    return _save_stream(rec, stream, path)
 
 
 def save_mod_rrd(path: str | os.PathLike, mod: MapOfDynamics, *, frames=None,
@@ -233,10 +238,4 @@ def save_mod_rrd(path: str | os.PathLike, mod: MapOfDynamics, *, frames=None,
         for k, f in enumerate(frames):
             rec.set_time("frame", sequence=k)
             rec.log("clip/rgb", rr.Image(f))
-    rec.flush()
-    data = stream.read()
-    rec.disconnect()
-    path = Path(path)
-    with atomic_write(path) as fh:
-        fh.write(data)
-    return path
+    return _save_stream(rec, stream, path)
