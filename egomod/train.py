@@ -59,7 +59,10 @@ class TrainConfig:
     encoder : dict
         The frozen encoder, ``{"name": ..., **config}`` (:func:`egomod.encoders.make_encoder`).
     epochs, batch_size, lr, weight_decay, lr_power : training schedule; the learning rate
-        decays as ``lr·(1 − step/total)^lr_power``.
+        decays as ``lr·(1 − step/total)^lr_power``. ``epochs`` and ``lr`` default by preset:
+        the paper's 50 epochs at 1e-4 for ``paper`` (Table III); 40 epochs at 1e-3 for
+        ``cpu`` (a small network trained from scratch on flowstats tokens: at 1e-4 its loss
+        had barely moved after 6 epochs on the hospital).
     adam_eps : float
         AdamW's ε (PyTorch's default 1e-8).
     val_fraction : float
@@ -74,9 +77,9 @@ class TrainConfig:
     model: dict = field(default_factory=dict)
     loss: dict = field(default_factory=dict)
     encoder: dict = field(default_factory=lambda: {"name": "flowstats"})
-    epochs: int = 40
+    epochs: int | None = None
     batch_size: int = 8
-    lr: float = 1e-4
+    lr: float | None = None
     weight_decay: float = 1e-4
     lr_power: float = 1.0
     adam_eps: float = 1e-8
@@ -94,6 +97,10 @@ class TrainConfig:
         object.__setattr__(self, "encoder", dict(self.encoder))
         if self.preset not in ("cpu", "paper"):
             raise ConfigError(f"train config: preset must be 'cpu' or 'paper', got {self.preset!r}")
+        if self.epochs is None:
+            object.__setattr__(self, "epochs", 50 if self.preset == "paper" else 40)
+        if self.lr is None:
+            object.__setattr__(self, "lr", 1e-4 if self.preset == "paper" else 1e-3)
         for key in ("epochs", "batch_size"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:

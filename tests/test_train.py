@@ -257,3 +257,11 @@ def test_bad_train_configs(tiny_data, tmp_path):
     with pytest.raises(DatasetError, match="no manifest"):
         train(empty, tmp_path / "y", TrainConfig(), progress=False)
     shutil.rmtree(empty)
+
+
+def test_schedule_defaults_follow_the_preset():
+    assert (TrainConfig().epochs, TrainConfig().lr) == (40, 1e-3)
+    assert (TrainConfig(preset="paper").epochs, TrainConfig(preset="paper").lr) == (50, 1e-4)
+    cfg = TrainConfig(epochs=3, lr=5e-4)
+    assert (cfg.epochs, cfg.lr) == (3, 5e-4)
+    assert TrainConfig.from_dict(cfg.to_dict()) == cfg  # the resolved values round-trip
