@@ -33,3 +33,13 @@ def test_shipped_checkpoint_is_small_and_for_the_office_grid():
     frames, pose = read_clip_npz(OFFICE / "sample_clip.npz")
     assert frames.shape == (8, 128, 128, 3) and pose.shape == (7,)
     assert p.checkpoint["test_scene"] == "office_slow"  # the clip comes from the unseen scene
+
+
+def test_hospital_prior_predicts_on_the_hospital_grid():
+    from egomod.maps import Site
+
+    grid = Site.load("hospital").occupancy.grid
+    p = Predictor.from_checkpoint(OFFICE.parent / "hospital" / "egomod_cpu_10s.pt", grid=grid)
+    frames = np.full((8, 128, 128, 3), 128, dtype=np.uint8)
+    mod = p.predict(frames, [13.0, 30.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    assert mod.grid == grid and p.checkpoint["test_scene"] == "h06_circuit_counterclockwise"
