@@ -43,21 +43,25 @@ def from_mapping(cls: type[T], d: Any, *, where: str, required: tuple[str, ...] 
         raise ConfigError(f"{where}: {exc}") from None
 
 
-def load_yaml_mapping(path: str | os.PathLike, *, what: str = "config") -> dict:
-    """The mapping in a YAML file (an empty file is ``{}``); one-line errors naming the file."""
+def load_yaml_mapping(path: str | os.PathLike, *, what: str = "config",
+                      error: type[Exception] = ConfigError) -> dict:
+    """The mapping in a YAML file (an empty file is ``{}``); one-line errors naming the file.
+
+    ``error`` is the exception class raised (a site file raises ``MapFormatError``).
+    """
     import yaml
 
     path = Path(path)
     try:
         d = yaml.safe_load(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such {what} file") from None
+        raise error(f"{what} file {path} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read {what} file ({exc})") from None
+        raise error(f"cannot read {what} file {path}: {exc}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {one_line(exc)}") from None
+        raise error(f"{path}: not valid YAML: {one_line(exc)}") from None
     if d is None:
         return {}
     if not isinstance(d, dict):
-        raise ConfigError(f"{path}: a {what} file must hold a mapping, got {type(d).__name__}")
+        raise error(f"{path}: a {what} file must be a YAML mapping, got {d!r}")
     return d

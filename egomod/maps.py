@@ -34,13 +34,13 @@ from typing import Any
 
 import numpy as np
 import shapely
-import yaml
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
+from egomod.config import load_yaml_mapping
 from egomod.errors import EgoModError, InvalidArgumentError, MapFormatError
 from egomod.grid import DEFAULT_RESOLUTION, GridSpec
-from egomod.io import atomic_write, one_line
+from egomod.io import atomic_write
 from egomod.paths import resolve_site
 
 __all__ = [
@@ -116,19 +116,7 @@ def _finite_float(v: Any, where: str) -> float:
 
 
 def _load_yaml_mapping(path: Path, what: str) -> dict:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MapFormatError(f"{what} file {path} does not exist") from None
-    except OSError as e:
-        raise MapFormatError(f"cannot read {what} file {path}: {e}") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise MapFormatError(f"{path}: not valid YAML: {one_line(e)}") from None
-    if not isinstance(doc, dict):
-        raise MapFormatError(f"{path}: a {what} file must be a YAML mapping, got {doc!r}")
-    return doc
+    return load_yaml_mapping(path, what=what, error=MapFormatError)
 
 
 def _check_keys(d: Mapping, *, where: str, required: set[str], optional: set[str]) -> None:

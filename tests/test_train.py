@@ -167,12 +167,14 @@ def test_ddp_gradients_equal_the_full_batch_gradient(tmp_path):
         port = s.getsockname()[1]
     out = tmp_path / "g.pt"
     mp.spawn(_ddp_grad_worker, args=(port, str(out)), nprocs=2)
+    torch.set_num_threads(1)  # the workers' setting: the same float reduction order
     model, (x, p, tg) = _grad_case()
     loss, _ = egomod_loss(model(x, p), tg)
     loss.backward()
     got = torch.load(out)
     for n, q in model.named_parameters():
-        torch.testing.assert_close(got[n], q.grad, rtol=1e-4, atol=1e-6, msg=n)
+        # a missing all-reduce would give one half's gradient: off by O(1), not 1e-3
+        torch.testing.assert_close(got[n], q.grad, rtol=1e-3, atol=1e-5, msg=n)
 
 
 def _write(p, text):

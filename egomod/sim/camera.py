@@ -38,10 +38,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from egomod.config import load_yaml_mapping
 from egomod.errors import ConfigError, InvalidArgumentError
-from egomod.io import one_line
 
 __all__ = [
     "CAMERA_FILE",
@@ -190,18 +189,7 @@ class CameraConfig:
     @classmethod
     def load(cls, path: str | os.PathLike) -> CameraConfig:
         """Load a camera YAML (keys = the field names; missing keys take the defaults)."""
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError(f"camera file {path} does not exist") from None
-        except OSError as e:
-            raise ConfigError(f"cannot read camera file {path}: {e}") from None
-        try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError as e:
-            raise ConfigError(f"{path}: not valid YAML: {one_line(e)}") from None
-        return cls.from_dict(doc, source=path)
+        return cls.from_dict(load_yaml_mapping(path, what="camera"), source=path)
 
     @classmethod
     def for_site(cls, site_dir: str | os.PathLike) -> CameraConfig:
