@@ -231,7 +231,6 @@ def qualitative_figure(ds, predictor, horizon_s: float, *, n: int = 3):
     g = ds.grid()
     ext = g.extent
     fig, axes = plt.subplots(n, 6, figsize=(18, 4.2 * n), constrained_layout=True, squeeze=False)
-    X, Y = g.cell_centers()
     for r in range(n):
         for c, (name, src) in enumerate((("GT", gt), ("EgoMoD", pred))):
             flow = src["flow"][r]
@@ -242,17 +241,18 @@ def qualitative_figure(ds, predictor, horizon_s: float, *, n: int = 3):
             axes[r, 2 + c].set_title(f"{name} entropy / log B")
             ax = axes[r, 4 + c]
             show = gt["valid"][r] if name == "GT" else pred["flow"][r] >= 0.05
-            ii, jj = np.nonzero(show)
-            ax.quiver(X[ii, jj], Y[ii, jj], src["direction"][r, 0, ii, jj],
-                      src["direction"][r, 1, ii, jj], color="tab:blue", scale=40, width=0.004)
-            ax.set_xlim(ext[0], ext[1])
-            ax.set_ylim(ext[2], ext[3])
-            ax.set_title(f"{name} direction")
+            # direction as colour (hue = heading): arrows are invisible on a 56 m map this size
+            ang = np.arctan2(src["direction"][r, 1], src["direction"][r, 0])
+            rgba = plt.get_cmap("hsv")((ang % (2 * np.pi)) / (2 * np.pi))
+            rgba[..., 3] = show
+            ax.imshow(rgba, origin="lower", extent=ext, interpolation="nearest")
+            ax.set_title(f"{name} direction (hue = heading)")
         px, py = inputs["poses"][idx[r], :2]
         for ax in axes[r]:
             ax.set_aspect("equal")
             ax.plot(px, py, "r^", ms=8)
-    fig.suptitle(f"Test scene {ds.test_scene}, horizon {horizon_s:g} s (red: robot at clip end)")
+    fig.suptitle(f"Test scene {ds.test_scene}, horizon {horizon_s:g} s (red triangle: robot at "
+                 "clip end; direction hue: east red, north green, west cyan, south violet)")
     return fig
 
 
