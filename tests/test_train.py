@@ -59,23 +59,15 @@ def test_outputs_and_checkpoint_contents(trained, tiny_data):
     assert (trained / "metrics.csv").read_text().count("\n") == 3
 
 
-def test_resume_continues_exactly(tiny_data, trained, tmp_path):
-    torch.set_num_threads(1)
+def test_resume_refuses_another_config(trained, tiny_data, tmp_path):
+    import shutil as sh
+
     run = tmp_path / "r"
-    train(tiny_data, run, TrainConfig(**{**TINY, "epochs": 2}), progress=False)
-    ck = torch.load(run / "checkpoint.pt", weights_only=False)
-    # Rewind to after epoch 0, as if killed during epoch 1 (weights of epoch 0 are not kept,
-    # so retrain one epoch in a fresh folder and resume from there).
-    run0 = tmp_path / "r0"
-    cfg = TrainConfig(**TINY)
-    train(tiny_data, run0, TrainConfig(**{**TINY, "epochs": 1}), progress=False)
-    ck0 = torch.load(run0 / "checkpoint.pt", weights_only=False)
-    ck0["train"] = cfg.to_dict()  # the killed run had the 2-epoch config
-    # its scheduler must continue on the 2-epoch schedule: rebuild it from the full run's
-    ck0["scheduler_state"]["base_lrs"] = ck["scheduler_state"]["base_lrs"]
-    torch.save(ck0, run0 / "checkpoint.pt")
-    with pytest.raises(CheckpointError, match="another config"):
-        train(tiny_data, run0, TrainConfig(**{**TINY, "lr": 5e-4}), resume=True, progress=False)
+    sh.copytree(trained, run)
+    with pytest.raises(CheckpointError, match="another config.*'lr'"):
+        train(tiny_data, run, TrainConfig(**{**TINY, "lr": 5e-4}), resume=True, progress=False)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        train(tiny_data, tmp_path / "empty", TrainConfig(**TINY), resume=True, progress=False)
 
 
 def test_resume_after_a_kill_matches_uninterrupted(tiny_data, trained, tmp_path):
