@@ -61,7 +61,7 @@ def _predict_tokens(model, tokens: np.ndarray, poses: np.ndarray, batch: int = 6
     return {k: np.concatenate(v) for k, v in outs.items()}
 
 
-def _test_inputs(ds, encoder, horizon_s: float) -> dict:
+def _test_inputs(ds, encoder, horizon_s: float, *, frames: bool = False) -> dict:
     from egomod.encoders import encode_dataset, load_features
     from egomod.train import targets_from_histograms
 
@@ -71,7 +71,8 @@ def _test_inputs(ds, encoder, horizon_s: float) -> dict:
         raise InvalidArgumentError(f"{ds.path}: the manifest names no held-out test scene")
     key = ds.config.horizon_key(horizon_s)
     scale = float(ds.manifest["normalisation"]["flow_scale"][f"{horizon_s:g}"])
-    sh = ds.load_shard(test, ["poses", key, "fov", "ego", "ego_offsets", "frames"])
+    keys = ["poses", key, "fov", "ego", "ego_offsets"] + (["frames"] if frames else [])
+    sh = ds.load_shard(test, keys)
     return {
         "tokens": load_features(ds.path, encoder, test),
         "poses": sh["poses"].astype(np.float32),
@@ -79,7 +80,7 @@ def _test_inputs(ds, encoder, horizon_s: float) -> dict:
         "fov": sh["fov"],
         "ego": sh["ego"],
         "ego_offsets": sh["ego_offsets"],
-        "frames": sh["frames"],
+        "frames": sh.get("frames"),
     }
 
 
@@ -133,7 +134,7 @@ def _ood_clip(encoder, frame_size) -> np.ndarray:
 
 def table2(ds, predictor, horizon_s: float, *, seed: int = 0) -> list[dict]:
     """Rows of Table II (global scope, one horizon): the model with one input replaced."""
-    inputs = _test_inputs(ds, predictor.encoder, horizon_s)
+    inputs = _test_inputs(ds, predictor.encoder, horizon_s, frames=True)
     tokens, poses, gt = inputs["tokens"], inputs["poses"], inputs["gt"]
     k = len(poses)
     n_ego = np.diff(inputs["ego_offsets"])

@@ -626,10 +626,7 @@ class MapOfDynamics:
                 arrays = {n: z[n] for n in want}
         except ModFormatError:
             raise
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
-            # np.load raises BadZipFile (a ValueError... or OSError) on truncated files.
-            raise ModFormatError(f"{path}: cannot read MoD file ({exc})") from exc
-        except Exception as exc:  # zipfile.BadZipFile and friends
+        except Exception as exc:  # truncated zip (BadZipFile), bad JSON, OSError, ...
             raise ModFormatError(f"{path}: cannot read MoD file ({exc})") from exc
         try:
             grid = GridSpec.from_dict(header["grid"])

@@ -27,7 +27,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -179,9 +179,6 @@ class TrainingData:
 
     def __len__(self) -> int:
         return len(self.poses)
-
-    def subset(self, idx) -> TrainingData:
-        return TrainingData(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
 
 
 def load_training_data(dataset, encoder, horizon_s: float, scenes) -> TrainingData:

@@ -367,16 +367,22 @@ def _interp_pose(t_frames: np.ndarray, poses: np.ndarray, t: float) -> tuple[flo
 
 
 # ---------------------------------------------------------------------- the directory
+def _read_manifest(man: Path) -> dict:
+    """A manifest file's content, checked for format and version."""
+    try:
+        manifest = json.loads(man.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{man}: corrupt manifest ({exc})") from exc
+    if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
+        raise DatasetError(f"{man}: not an egomod dataset manifest of version {VERSION}")
+    return manifest
+
+
 def _check_output_dir(out: Path, config: DatasetConfig) -> dict | None:
     """The manifest to resume from, None for a fresh directory; errors for anything else."""
     man = out / MANIFEST
     if man.is_file():
-        try:
-            manifest = json.loads(man.read_text())
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{man}: corrupt manifest ({exc})") from exc
-        if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
-            raise DatasetError(f"{man}: not an egomod dataset manifest of version {VERSION}")
+        manifest = _read_manifest(man)
         old = manifest.get("config", {})
         new = config.to_dict()
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
@@ -552,12 +558,7 @@ class Dataset:
         man = self.path / MANIFEST
         if not man.is_file():
             raise DatasetError(f"{self.path}: no {MANIFEST} (not an egomod dataset folder)")
-        try:
-            self.manifest = json.loads(man.read_text())
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{man}: corrupt manifest ({exc})") from exc
-        if self.manifest.get("format") != FORMAT or self.manifest.get("version") != VERSION:
-            raise DatasetError(f"{man}: not an egomod dataset manifest of version {VERSION}")
+        self.manifest = _read_manifest(man)
         if not self.manifest.get("complete"):
             raise DatasetError(f"{self.path}: generation did not finish; run it again to resume")
         self.config = DatasetConfig.from_dict(self.manifest["config"], where=str(man))
