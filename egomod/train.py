@@ -523,7 +523,7 @@ def train(
                 step += 1
                 if bar is not None:
                     bar.update()
-                    bar.set_postfix(epoch=epoch, loss=f"{float(loss):.4f}")
+                    bar.set_postfix(epoch=epoch, loss=f"{float(loss.detach()):.4f}")
             val = _evaluate_loss(model, data, val_idx, 32, loss_cfg, dist.device) \
                 if len(val_idx) else {}
             row = {
@@ -550,6 +550,10 @@ def train(
                 _write_history(out, history)
         if bar is not None:
             bar.close()
+        # Wait for rank 0 to finish writing: a rank that tears gloo down while its peer is
+        # still connected can be aborted (SIGABRT) at exit. Not in `finally`: after an error
+        # on one rank the others would wait here forever.
+        dist.barrier()
         return row
     finally:
         dist.close()
