@@ -16,7 +16,17 @@ How the scene maps onto JuPedSim
 * queue → ``NotifiableQueueStage``; the head is popped ``service_time_s`` after it reached the
   head of the line;
 * waiting set → one single-position ``NotifiableQueueStage`` per position, chosen by a
-  least-targeted transition, each popped ``wait_s`` after its agent arrived. (JuPedSim's own
+  least-targeted transition, each popped ``wait_s`` after its agent arrived.
+* passage → a group whose journey crosses passages gives **each agent its own journey**,
+  built when it enters: every passage becomes a ``WaypointStage`` at the agent's own lateral
+  offset, which follows a reflected random walk from one passage to the next (start uniform
+  in ``±lateral_spread``, steps of standard deviation ``lateral_drift``). Loops without queues
+  or waits are unrolled over as many laps as the run needs, so the offsets keep drifting lap
+  after lap; a party's members start from neighbouring offsets;
+* Poisson arrivals (``arrival_rate_per_min``) → entry times drawn once per run from the
+  group's own generator; an arrival that finds ``count`` agents of its group present turns
+  away (``n_balked``);
+* standing people → one single-position queue per person, never served. (JuPedSim's own
   ``WaitingSetStage`` releases all its agents at once when deactivated, and moving one agent
   away with ``switch_agent_journey`` does not free its slot — measured on 1.4.2 — so it cannot
   give each agent its own waiting time.)
@@ -26,7 +36,9 @@ Determinism
 JuPedSim 1.4.2's collision-free speed model has no randomness; the only random choices are
 ours (entry jitter, desired speeds), each drawn from ``numpy.random.default_rng((seed, group,
 entry number))``. The same scene, geometry, seed and arguments give bit-identical trajectories;
-ids are ours (0, 1, 2, … in order of entry), not JuPedSim's process-wide agent counters.
+ids are ours (0, 1, 2, … in order of entry, standing people first), not JuPedSim's
+process-wide agent counters. Groups without the new keys (passages, arrivals, parties) draw
+exactly what they drew before those keys existed, so the hand-made scenes run as they did.
 """
 
 from __future__ import annotations
@@ -39,8 +51,15 @@ from typing import Any
 
 import numpy as np
 
-from egomod.errors import InvalidArgumentError
-from egomod.sim.scene import QueueStep, Scene, WaitStep, WaypointStep, _walkable_geometry
+from egomod.errors import ConfigError, InvalidArgumentError
+from egomod.sim.scene import (
+    PassageStep,
+    QueueStep,
+    Scene,
+    WaitStep,
+    WaypointStep,
+    _walkable_geometry,
+)
 
 COLUMNS = ("t", "id", "x", "y", "vx", "vy")
 """Column names of :attr:`Trajectories.data`."""
@@ -63,8 +82,15 @@ ARRIVE_M = 0.5
 """An agent within this distance [m] of a queue's head position (or of its waiting position)
 has arrived: its service (or waiting) time starts."""
 
+MAX_STAGES_PER_AGENT = 400
+"""Unrolled per-agent journeys stop adding laps beyond this many stages."""
+
+PARTY_OFFSET_STD = 0.15
+"""Standard deviation of a party member's initial passage offset around its leader's."""
+
 _SPAWN_TRIES = 40
 _SPAWN_MARGIN = 0.05  # extra clearance [m] beyond JuPedSim's own radius checks
+_ARRIVAL_STREAM = 2**31 - 1  # the third key of a group's arrival-time generator
 
 
 # ---------------------------------------------------------------------- results
@@ -188,8 +214,9 @@ def simulate(
     out), ``n_respawned`` (``path`` agents replaced), ``n_deferred_entries`` (entries put off
     because the spawn spot was crowded), ``walking_rows`` (recorded rows of agents not
     standing in a queue or at a waiting position), ``stalled_share`` (the share of those
-    slower than :data:`STALL_SPEED`) and ``max_stall_s`` (the longest such stall of one agent
-    [s]). An agent waiting next to an occupied bed counts as stalled.
+    slower than :data:`STALL_SPEED`), ``max_stall_s`` (the longest such stall of one agent
+    [s]), ``n_balked`` (Poisson arrivals turned away by a full group) and ``n_standing``.
+    An agent waiting next to an occupied bed counts as stalled.
 
     Raises
     ------
@@ -216,11 +243,11 @@ def simulate(
             and min_passage_m >= 0):
         raise InvalidArgumentError(f"min_passage_m must be finite and >= 0 m, got "
                                    f"{min_passage_m!r}")
-    runner = _Runner(scene, simulation_area(geometry, min_passage_m=min_passage_m),
-                     seed=int(seed))
-    frames: list[np.ndarray] = []
     first_record = warmup_steps
     last_step = first_record + (n_frames - 1) * record_every
+    runner = _Runner(scene, simulation_area(geometry, min_passage_m=min_passage_m),
+                     seed=int(seed), horizon_s=last_step * dt)
+    frames: list[np.ndarray] = []
     bar = None
     if progress:
         from tqdm import tqdm
@@ -329,21 +356,24 @@ class _Seat:
 
 @dataclass
 class _GroupState:
-    journey_id: int
-    first_stage: int | list[int]  # a list: choose the least targeted (a waiting set)
+    journey_id: int | None  # the shared journey; None when every agent gets its own
+    first_stage: int | list[int] | None  # a list: choose the least targeted (a waiting set)
     draws: int = 0  # entry attempts so far: seeds each attempt's generator
     pending: list[float] = field(default_factory=list)  # entry times not yet placed, sorted
+    present: int = 0  # agents of the group in the simulation now
+    waypoint_stage: dict[int, int] = field(default_factory=dict)  # step index → shared stage
 
 
 class _Runner:
     """One JuPedSim simulation of a scene, with the controller that plays the scene's rules."""
 
-    def __init__(self, scene: Scene, geometry, *, seed: int) -> None:
+    def __init__(self, scene: Scene, geometry, *, seed: int, horizon_s: float) -> None:
         import jupedsim as jps
         import shapely
 
         self.scene = scene
         self.seed = seed
+        self.horizon_s = horizon_s
         self.jps = jps
         walk = geometry  # already simulation_area()
         scene.check_walkable(walk, note=" simulated (the largest connected part of the "
@@ -382,35 +412,49 @@ class _Runner:
             for sid, p in zip(ids, w.positions, strict=True):
                 self.seats[sid] = _Seat(self.sim.get_stage(sid), p, None)
         self.wait_of: dict[tuple[int, int], float] = {}  # (journey, seat stage) → wait [s]
-        self.groups: list[_GroupState] = [self._add_journey(g) for g in scene.groups]
-        for gs, g in zip(self.groups, scene.groups, strict=True):
-            gs.pending = [g.start_s + k * g.interval_s for k in range(g.count)]
+        self.groups: list[_GroupState] = []
+        for gi, g in enumerate(scene.groups):
+            if g.uses_passages:
+                gs = _GroupState(journey_id=None, first_stage=None)
+            else:
+                jid, first = self._add_journey(g, g.journey.expanded(),
+                                               [getattr(s, "point", None)
+                                                for s in g.journey.expanded()],
+                                               cyclic=g.journey.kind != "path")
+                gs = _GroupState(journey_id=jid, first_stage=first)
+            if g.arrival_rate_per_min is None:
+                gs.pending = [g.start_s + k * g.interval_s for k in range(g.count)]
+            else:
+                gs.pending = self._poisson_times(gi, g)
+            self.groups.append(gs)
 
         self.our_id: dict[int, int] = {}  # JuPedSim id → our id
         self.group_of: dict[int, int] = {}  # JuPedSim id → group index
         self.next_id = 0
         self.n_respawned = 0
         self.n_deferred = 0
+        self.n_balked = 0
         self.stall_since: dict[int, float] = {}
         self.max_stall_s = 0.0
         self.walking_rows = 0
         self.stalled_rows = 0
+        self._add_standing(walk)
 
     # ------------------------------------------------------------------ construction
-    def _add_journey(self, g) -> _GroupState:
+    def _add_journey(self, g, steps, points, *, cyclic: bool) -> tuple[int, int | list[int]]:
+        """Add one journey over ``steps`` (``points[k]``: the position of a waypoint or passage
+        step); returns its id and its first stage (a list for a waiting set)."""
         jps = self.jps
-        steps = g.journey.expanded()
         nodes: list[int | list[int]] = []
         for k, s in enumerate(steps):
-            if isinstance(s, WaypointStep):
-                last = k == len(steps) - 1
-                if g.journey.kind == "path" and last:
-                    x, y = s.point
-                    d = s.distance_m
+            if isinstance(s, (WaypointStep, PassageStep)):
+                x, y = points[k]
+                d = s.distance_m
+                if not cyclic and k == len(steps) - 1:
                     sid = self.sim.add_exit_stage([(x - d, y - d), (x + d, y - d),
                                                    (x + d, y + d), (x - d, y + d)])
                 else:
-                    sid = self.sim.add_waypoint_stage(s.point, s.distance_m)
+                    sid = self.sim.add_waypoint_stage((x, y), d)
                 nodes.append(sid)
             elif isinstance(s, QueueStep):
                 nodes.append(self.queue_stage[s.queue])
@@ -418,7 +462,6 @@ class _Runner:
                 nodes.append(list(self.seat_stages[s.waiting_set]))
         flat = [sid for n in nodes for sid in (n if isinstance(n, list) else [n])]
         journey = jps.JourneyDescription(flat)
-        cyclic = g.journey.kind != "path"
         for k, node in enumerate(nodes):
             if k == len(nodes) - 1 and not cyclic:
                 break  # the exit: no transition
@@ -435,24 +478,78 @@ class _Runner:
                     wait = self.scene.waiting_set(s.waiting_set).wait_s
                 for sid in node:
                     self.wait_of[(jid, sid)] = wait
-        return _GroupState(journey_id=jid, first_stage=nodes[0])
+        return jid, nodes[0]
+
+    def _agent_journey(self, g, rng: np.random.Generator, offset: float, speed: float,
+                       t: float) -> tuple[int, int | list[int]]:
+        """The own journey of one agent of a group that crosses passages.
+
+        Passage points follow the agent's offset, a reflected random walk started at
+        ``offset``; a loop without queues or waits is unrolled over the laps the rest of the run
+        needs at ``speed`` (capped at :data:`MAX_STAGES_PER_AGENT` stages).
+        """
+        period = list(g.journey.expanded())
+        cyclic = g.journey.kind != "path"
+        laps = 1
+        if cyclic and not any(isinstance(s, (QueueStep, WaitStep)) for s in period):
+            centres = [s.midpoint if isinstance(s, PassageStep) else s.point for s in period]
+            ring = centres[1:] + centres[:1]
+            lap_m = sum(math.dist(a, b) for a, b in zip(centres, ring, strict=True))
+            need = math.ceil(max(self.horizon_s - t, 0.0) * speed / max(lap_m, 1e-6)) + 1
+            laps = max(1, min(need, MAX_STAGES_PER_AGENT // len(period)))
+        steps = period * laps
+        points: list[tuple[float, float] | None] = []
+        u = offset
+        for s in steps:
+            if isinstance(s, PassageStep):
+                points.append(s.point(u))
+                u = _reflect(u + rng.normal(0.0, g.lateral_drift)) if g.lateral_drift else u
+            else:
+                points.append(getattr(s, "point", None))
+        return self._add_journey(g, steps, points, cyclic=cyclic)
+
+    def _poisson_times(self, gi: int, g) -> list[float]:
+        """Arrival times [s] of a Poisson group over the run, from its own generator."""
+        rng = np.random.default_rng((self.seed, gi, _ARRIVAL_STREAM))
+        mean_gap = 60.0 / g.arrival_rate_per_min
+        times, t = [], g.start_s
+        while t <= self.horizon_s:
+            times.append(t)
+            t += float(rng.exponential(mean_gap))
+        return times
+
+    def _add_standing(self, walk) -> None:
+        """Place the scene's standing people: each holds a never-served one-place queue."""
+        for k, p in enumerate(self.scene.standing):
+            sid = self.sim.add_queue_stage([p])
+            self.seats[sid] = _Seat(self.sim.get_stage(sid), p, math.inf)
+            jid = self.sim.add_journey(self.jps.JourneyDescription([sid]))
+            try:
+                aid = self.sim.add_agent(self.jps.CollisionFreeSpeedModelAgentParameters(
+                    position=p, journey_id=jid, stage_id=sid, desired_speed=0.5, radius=0.2))
+            except RuntimeError as exc:  # JuPedSim: too close to a wall or to another person
+                raise ConfigError(f"{self.scene.source or self.scene.name}: standing[{k}]: "
+                                  f"cannot place a person at {p}: {exc}") from None
+            self.our_id[aid] = self.next_id
+            self.next_id += 1
 
     # ------------------------------------------------------------------ control
     def control(self, t: float) -> None:
         """Entries and respawns due at ``t`` [s], queue and seat service, stall bookkeeping."""
         present = {a.id for a in self.sim.agents()}
-        for jid in [j for j in self.our_id if j not in present]:  # reached a path's exit
+        for jid in [j for j in self.group_of if j not in present]:  # reached a path's exit
             gi = self.group_of.pop(jid)
             del self.our_id[jid]
             self.stall_since.pop(jid, None)
-            bisect.insort(self.groups[gi].pending, t)
-            self.n_respawned += 1
+            self.groups[gi].present -= 1
+            if self.scene.groups[gi].arrival_rate_per_min is None:
+                bisect.insort(self.groups[gi].pending, t)
+                self.n_respawned += 1
         for gi, gs in enumerate(self.groups):
             while gs.pending and gs.pending[0] <= t + 1e-9:
-                if not self._enter(gi, gs):
+                if not self._enter(gi, gs, t):
                     self.n_deferred += 1
                     break  # the entry is crowded: try again at the next tick
-                gs.pending.pop(0)
         for sid, seat in self.seats.items():
             enq = seat.stage.enqueued()
             head = enq[0] if enq else None
@@ -477,19 +574,71 @@ class _Runner:
                 seat.stage.pop(1)
                 seat.released, seat.head, seat.since = head, None, None
 
-    def _enter(self, gi: int, gs: _GroupState) -> bool:
-        """Place one agent of group ``gi`` near its spawn point; False if no room now."""
-        import shapely
+    def _enter(self, gi: int, gs: _GroupState, t: float) -> bool:
+        """Let the party due first in group ``gi`` enter near its spawn point.
 
+        Pops the pending entries the party used. False if not even its first member found
+        room now (the entry stays pending); a Poisson party that finds the group full turns
+        away (popped, counted in ``n_balked``).
+        """
         g = self.scene.groups[gi]
         rng = np.random.default_rng((self.seed, gi, gs.draws))
         gs.draws += 1
+        # The draw order of a plain group (speed, then spawn tries) is the one it always had.
         speed = float(rng.normal(g.speed.mean, g.speed.std)) if g.speed.std > 0 else g.speed.mean
         lo = max(0.2, g.speed.mean - 2 * g.speed.std)
         speed = float(np.clip(speed, lo, max(lo, g.speed.mean + 2 * g.speed.std)))
+        size = 1
+        if g.party_size[1] > 1:
+            size = int(rng.integers(g.party_size[0], g.party_size[1] + 1))
+        poisson = g.arrival_rate_per_min is not None
+        if poisson:
+            room = g.count - gs.present
+            self.n_balked += max(0, size - room)
+            size = min(size, room)
+            if size <= 0:
+                gs.pending.pop(0)
+                return True
+        else:
+            size = min(size, len(gs.pending))
+        offset = 0.0
+        if g.uses_passages:
+            offset = float(rng.uniform(-g.lateral_spread, g.lateral_spread))
+        entered = 0
+        for member in range(size):
+            pos = self._spawn_position(g, rng)
+            if pos is None:
+                break
+            u = offset if member == 0 else _reflect(offset + rng.normal(0.0, PARTY_OFFSET_STD))
+            if g.uses_passages:
+                jid, stage = self._agent_journey(g, rng, u, speed, t)
+            else:
+                jid, stage = gs.journey_id, gs.first_stage
+            if isinstance(stage, list):  # a waiting set first: the least targeted seat
+                stage = min(stage, key=lambda s: self.seats[s].stage.count_targeting())
+            aid = self.sim.add_agent(self.jps.CollisionFreeSpeedModelAgentParameters(
+                position=pos, journey_id=jid, stage_id=stage, desired_speed=speed,
+                radius=g.radius_m, time_gap=g.time_gap_s,
+            ))
+            self.our_id[aid] = self.next_id
+            self.group_of[aid] = gi
+            self.next_id += 1
+            gs.present += 1
+            entered += 1
+        if poisson:
+            if entered:
+                gs.pending.pop(0)  # members without room now are lost, as a balk
+                self.n_balked += size - entered
+        else:
+            del gs.pending[:entered]
+        return entered > 0
+
+    def _spawn_position(self, g, rng: np.random.Generator) -> tuple[float, float] | None:
+        """A free spot in the jitter disc round the group's spawn point, or None."""
+        import shapely
+
         others = np.array([a.position for a in self.sim.agents()]).reshape(-1, 2)
         area = self._spawn_area[g.radius_m]
-        pos = None
         for k in range(_SPAWN_TRIES):
             # Uniform in the jitter disc; each failed try widens the search by 0.1 m.
             r = g.spawn_jitter_m * math.sqrt(rng.random()) + 0.1 * k
@@ -499,21 +648,8 @@ class _Runner:
                 continue
             if len(others) and np.min(np.hypot(*(others - p).T)) < 2 * g.radius_m + 0.2:
                 continue
-            pos = p
-            break
-        if pos is None:
-            return False
-        stage = gs.first_stage
-        if isinstance(stage, list):  # a waiting set first: the least targeted seat
-            stage = min(stage, key=lambda s: self.seats[s].stage.count_targeting())
-        jid = self.sim.add_agent(self.jps.CollisionFreeSpeedModelAgentParameters(
-            position=pos, journey_id=gs.journey_id, stage_id=stage, desired_speed=speed,
-            radius=g.radius_m, time_gap=g.time_gap_s,
-        ))
-        self.our_id[jid] = self.next_id
-        self.group_of[jid] = gi
-        self.next_id += 1
-        return True
+            return p
+        return None
 
     # ------------------------------------------------------------------ recording
     def positions(self) -> dict[int, tuple[float, float]]:
@@ -559,4 +695,12 @@ class _Runner:
             "walking_rows": self.walking_rows,
             "stalled_share": self.stalled_rows / self.walking_rows if self.walking_rows else 0.0,
             "max_stall_s": round(self.max_stall_s, 6),
+            "n_balked": self.n_balked,
+            "n_standing": len(self.scene.standing),
         }
+
+
+def _reflect(u: float) -> float:
+    """``u`` reflected into [−1, 1] (a random walk's step off an edge bounces back)."""
+    u = (u + 1.0) % 4.0 - 1.0  # period 4: [−1, 3)
+    return 2.0 - u if u > 1.0 else u

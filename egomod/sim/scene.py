@@ -1,11 +1,12 @@
 """Crowd scenes as data: ``maps/<site>/scenes/*.yaml`` loaded into frozen dataclasses.
 
 A scene says *who walks where*: agent groups, each with a count, a desired-speed distribution,
-staggered start times and a journey (a loop of waypoints, a back-and-forth walk or a one-way
-path), plus named queues (a reception desk served one agent every N seconds) and named waiting
-sets (beds, chairs: each agent stays ``wait_s`` seconds). :func:`egomod.sim.crowd.simulate`
-turns a :class:`Scene` into JuPedSim stages and journeys. The full schema, with units and
-defaults, is in ``docs/simulation.md``; in short::
+staggered start times (or Poisson arrivals) and a journey (a loop, a back-and-forth walk or a
+one-way path through waypoints and *passages*), plus named queues (a reception desk served one
+agent every N seconds), named waiting sets (beds, chairs, a spot where a party stops to chat:
+each agent stays ``wait_s`` seconds) and people who stand still. :func:`egomod.sim.crowd.
+simulate` turns a :class:`Scene` into JuPedSim stages and journeys. The full schema, with units
+and defaults, is in ``docs/simulation.md``; in short::
 
     description: free text                      # optional
     dt_s: 0.01                                  # JuPedSim step [s]
@@ -15,18 +16,28 @@ defaults, is in ``docs/simulation.md``; in short::
       reception: {positions: [desk, [3.0, 4.2], [3.0, 4.8]], service_time_s: 15}
     waiting_sets:
       waiting_area: {positions: [[1, 1], [1.6, 1]], wait_s: 30}
+      chat: {around: [6, 2], count: 3, radius_m: 0.6, wait_s: 20}   # a ring of positions
+    standing: [[4.0, 1.2], [4.6, 1.3]]          # people who stand still all along
     groups:
       - name: patients
-        count: 4
-        speed: {mean: 1.1, std: 0.15}           # [m/s]; a bare number means std 0
+        count: 4                                # head count (with arrivals: the cap)
+        speed: {mean: 1.1, std: 0.15}           # [m/s], drawn per agent
         start_s: 0                              # first agent enters at this time [s]
         interval_s: 4                           # then one more every interval_s [s]
+        arrival_rate_per_min: 6                 # or: Poisson arrivals (path journeys)
+        party_size: [1, 3]                      # enter and walk in parties of 1-3
+        lateral_spread: 0.8                     # passage offsets: initial spread, in [0, 1]
+        lateral_drift: 0.2                      # and their change from passage to passage
         spawn: entrance                         # default: the journey's first point
         journey:
           kind: loop                            # loop | back_and_forth | path
-          steps: [entrance, {queue: reception}, {wait: waiting_area}, ward_1]
+          steps: [entrance, {passage: [[0, 3], [2.4, 3]]}, {queue: reception},
+                  {wait: waiting_area}, ward_1]
 
 A *point* is a place name from the site's ``places.yaml`` or ``[x, y]`` in metres (world frame).
+A *passage* is a segment across a corridor or a door: every agent crosses it at its own lateral
+offset, which drifts slowly from one passage to the next, so streams have the width of the
+corridor instead of the width of one waypoint.
 Every error is a :class:`~egomod.errors.ConfigError` whose message starts with the file and the
 field path, e.g. ``office_base.yaml: groups[1].journey.kind: ...``.
 """
@@ -45,8 +56,7 @@ import yaml
 
 from egomod.errors import ConfigError
 from egomod.io import one_line
-
-Point = tuple[float, float]
+from egomod.sim.yaml_reader import FieldReader, Point
 
 MODEL_KINDS = ("collision_free_speed",)
 """Operational models a scene may name (JuPedSim's ``CollisionFreeSpeedModel``)."""
@@ -58,6 +68,19 @@ and a fresh agent of the group enters at the spawn point (constant head count)."
 
 DEFAULT_WAYPOINT_DISTANCE_M = 0.5
 """A waypoint counts as reached within this distance [m] (JuPedSim's waypoint ``distance``)."""
+
+DEFAULT_PASSAGE_DISTANCE_M = 0.4
+"""An agent's point on a passage counts as reached within this distance [m]."""
+
+DEFAULT_PASSAGE_MARGIN_M = 0.3
+"""Agents cross a passage at least this far [m] from its two ends (the walls it spans)."""
+
+DEFAULT_LATERAL_SPREAD = 0.8
+"""Initial passage offsets are uniform in ``±lateral_spread`` (a fraction of the usable
+half-width of a passage)."""
+
+DEFAULT_LATERAL_DRIFT = 0.2
+"""Standard deviation of the change of an agent's offset from one passage to the next."""
 
 
 # ---------------------------------------------------------------------- dataclasses
@@ -128,7 +151,42 @@ class WaitStep:
     field: str = ""
 
 
-Step = WaypointStep | QueueStep | WaitStep
+@dataclass(frozen=True)
+class PassageStep:
+    """Walk through a passage: the segment ``a → b`` [m] across a corridor or a door.
+
+    Each agent crosses it at its own lateral offset ``u ∈ [−1, 1]``: at
+    :meth:`point` ``(u) = m + u·w·(b − a)/|b − a|``, with ``m`` the segment's midpoint and
+    ``w = |b − a|/2 − margin_m`` its usable half-width, so ``u = ±1`` keeps ``margin_m`` from
+    the walls at the ends. The point counts as reached within ``distance_m``.
+    """
+
+    a: Point
+    b: Point
+    distance_m: float = DEFAULT_PASSAGE_DISTANCE_M
+    margin_m: float = DEFAULT_PASSAGE_MARGIN_M
+    field: str = ""
+
+    @property
+    def midpoint(self) -> Point:
+        """The centre of the segment [m]."""
+        return ((self.a[0] + self.b[0]) / 2, (self.a[1] + self.b[1]) / 2)
+
+    @property
+    def half_width(self) -> float:
+        """The usable half-width ``|b − a|/2 − margin_m`` [m] (> 0 for a valid passage)."""
+        return math.dist(self.a, self.b) / 2 - self.margin_m
+
+    def point(self, offset: float) -> Point:
+        """The crossing point at lateral offset ``offset`` in [−1, 1] [m]."""
+        length = math.dist(self.a, self.b)
+        ux, uy = (self.b[0] - self.a[0]) / length, (self.b[1] - self.a[1]) / length
+        mx, my = self.midpoint
+        w = offset * self.half_width
+        return (mx + w * ux, my + w * uy)
+
+
+Step = WaypointStep | PassageStep | QueueStep | WaitStep
 
 
 @dataclass(frozen=True)
@@ -210,6 +268,20 @@ class Group:
         Where agents enter [m] (default: the first point of the journey).
     spawn_jitter_m : float
         Agents enter uniformly within this radius of ``spawn`` [m] (default 0.5).
+    arrival_rate_per_min : float or None
+        Poisson arrivals: parties enter at exponentially distributed intervals of mean
+        ``60 / rate`` seconds from ``start_s`` on, and ``count`` is the most agents of the
+        group present at once (an arrival that finds the group full turns away). ``path``
+        journeys only. None (default): ``count`` agents at ``start_s + k·interval_s``.
+    party_size : (int, int)
+        Agents enter in parties of a size drawn uniformly from ``[min, max]`` (default
+        ``(1, 1)``); a party's members share one desired speed and neighbouring passage
+        offsets, so they walk together.
+    lateral_spread : float
+        Initial passage offset uniform in ``±lateral_spread``, in [0, 1] (default 0.8).
+    lateral_drift : float
+        Standard deviation of an agent's offset change from one passage to the next (default
+        0.2); offsets are reflected into [−1, 1].
     """
 
     name: str
@@ -222,7 +294,16 @@ class Group:
     interval_s: float = 2.0
     spawn: Point = (0.0, 0.0)
     spawn_jitter_m: float = 0.5
+    arrival_rate_per_min: float | None = None
+    party_size: tuple[int, int] = (1, 1)
+    lateral_spread: float = DEFAULT_LATERAL_SPREAD
+    lateral_drift: float = DEFAULT_LATERAL_DRIFT
     field: str = ""
+
+    @property
+    def uses_passages(self) -> bool:
+        """True when the journey crosses a passage (each agent then has its own journey)."""
+        return any(isinstance(s, PassageStep) for s in self.journey.steps)
 
 
 @dataclass(frozen=True)
@@ -236,6 +317,9 @@ class Scene:
     groups : tuple of Group
     queues : tuple of Queue
     waiting_sets : tuple of WaitingSet
+    standing : tuple of (x, y)
+        Positions [m] of people who stand still the whole time (talking in a corridor,
+        reading a notice board); the others walk round them.
     model : ModelParams
     dt_s : float
         JuPedSim iteration step [s] (default 0.01, the library's recommended value).
@@ -253,6 +337,7 @@ class Scene:
     groups: tuple[Group, ...]
     queues: tuple[Queue, ...] = ()
     waiting_sets: tuple[WaitingSet, ...] = ()
+    standing: tuple[Point, ...] = ()
     model: ModelParams = field(default_factory=ModelParams)
     dt_s: float = 0.01
     warmup_s: float = 60.0
@@ -262,8 +347,8 @@ class Scene:
 
     @property
     def n_agents(self) -> int:
-        """Total number of agents (sum of the group counts)."""
-        return sum(g.count for g in self.groups)
+        """Number of agents: the group counts (caps, for Poisson groups) plus the standing."""
+        return sum(g.count for g in self.groups) + len(self.standing)
 
     def queue(self, name: str) -> Queue:
         """The queue called ``name`` (KeyError if none)."""
@@ -286,10 +371,20 @@ class Scene:
             out += [(f"{q.field}.positions[{k}]", p) for k, p in enumerate(q.positions)]
         for w in self.waiting_sets:
             out += [(f"{w.field}.positions[{k}]", p) for k, p in enumerate(w.positions)]
+        out += [(f"standing[{k}]", p) for k, p in enumerate(self.standing)]
         for g in self.groups:
             out.append((f"{g.field}.spawn", g.spawn))
-            out += [(s.field, s.point) for s in g.journey.steps if isinstance(s, WaypointStep)]
+            for s in g.journey.steps:
+                if isinstance(s, WaypointStep):
+                    out.append((s.field, s.point))
+                elif isinstance(s, PassageStep):
+                    out += [(f"{s.field} (offset -1)", s.point(-1.0)),
+                            (f"{s.field} (offset +1)", s.point(1.0))]
         return out
+
+    def passages(self) -> list[PassageStep]:
+        """Every passage step of the scene's journeys."""
+        return [s for g in self.groups for s in g.journey.steps if isinstance(s, PassageStep)]
 
     def check_walkable(self, walkable, *, note: str = "") -> None:
         """Raise :class:`ConfigError` naming the file, field and point of the first point that
@@ -306,6 +401,14 @@ class Scene:
                     f"{self.source or self.name}: {fld}: point ({x:.3f}, {y:.3f}) m is outside "
                     f"the walkable area{note} (inside a wall, furniture or off the map)"
                 )
+        for s in self.passages():
+            (x0, y0), (x1, y1) = s.point(-1.0), s.point(1.0)
+            if not geom.contains(shapely.LineString([(x0, y0), (x1, y1)])):
+                raise ConfigError(
+                    f"{self.source or self.name}: {s.field}: the passage's usable part "
+                    f"({x0:.3f}, {y0:.3f}) -> ({x1:.3f}, {y1:.3f}) m crosses a wall or furniture"
+                    f"{note}"
+                )
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scene (place names replaced by coordinates) as a JSON-able dict."""
@@ -313,6 +416,9 @@ class Scene:
         def step(s: Step) -> dict[str, Any]:
             if isinstance(s, WaypointStep):
                 return {"waypoint": list(s.point), "distance_m": s.distance_m}
+            if isinstance(s, PassageStep):
+                return {"passage": [list(s.a), list(s.b)], "distance_m": s.distance_m,
+                        "margin_m": s.margin_m}
             if isinstance(s, QueueStep):
                 return {"queue": s.queue}
             return {"wait": s.waiting_set, **({} if s.wait_s is None else {"wait_s": s.wait_s})}
@@ -334,6 +440,7 @@ class Scene:
                 w.name: {"positions": [list(p) for p in w.positions], "wait_s": w.wait_s}
                 for w in self.waiting_sets
             },
+            "standing": [list(p) for p in self.standing],
             "groups": [
                 {
                     "name": g.name,
@@ -345,6 +452,10 @@ class Scene:
                     "interval_s": g.interval_s,
                     "spawn": list(g.spawn),
                     "spawn_jitter_m": g.spawn_jitter_m,
+                    "arrival_rate_per_min": g.arrival_rate_per_min,
+                    "party_size": list(g.party_size),
+                    "lateral_spread": g.lateral_spread,
+                    "lateral_drift": g.lateral_drift,
                     "journey": {"kind": g.journey.kind,
                                 "steps": [step(s) for s in g.journey.steps]},
                 }
@@ -360,10 +471,12 @@ _MODEL_KEYS = (
     "strength_geometry_repulsion",
     "range_geometry_repulsion",
 )
-_TOP_KEYS = ("description", "dt_s", "warmup_s", "model", "queues", "waiting_sets", "groups")
+_TOP_KEYS = ("description", "dt_s", "warmup_s", "model", "queues", "waiting_sets", "standing",
+             "groups")
 _GROUP_KEYS = (
     "name", "count", "journey", "speed", "radius_m", "time_gap_s", "start_s", "interval_s",
-    "spawn", "spawn_jitter_m",
+    "spawn", "spawn_jitter_m", "arrival_rate_per_min", "party_size", "lateral_spread",
+    "lateral_drift",
 )
 
 
@@ -435,7 +548,7 @@ def parse_scene(
     ``source`` names the origin in error messages (default ``name``); ``places`` and
     ``geometry`` are as in :func:`load_scene` but never looked up automatically.
     """
-    r = _Reader(source or name, places)
+    r = FieldReader(source or name, places)
     top = r.mapping(data, "", allowed=_TOP_KEYS, required=("groups",))
     model = ModelParams()
     if "model" in top:
@@ -474,22 +587,15 @@ def parse_scene(
         )
     )
     waiting_sets = tuple(
-        WaitingSet(
-            name=wn,
-            positions=r.points(w["positions"], f"waiting_sets.{wn}.positions"),
-            wait_s=r.number(w["wait_s"], f"waiting_sets.{wn}.wait_s", minimum=0.0,
-                            exclusive=True),
-            field=f"waiting_sets.{wn}",
-        )
-        for wn, w in (
-            (wn, r.mapping(w, f"waiting_sets.{wn}", allowed=("positions", "wait_s"),
-                           required=("positions", "wait_s")))
-            for wn, w in r.named(top.get("waiting_sets", {}), "waiting_sets").items()
-        )
+        _parse_waiting_set(r, wn, w)
+        for wn, w in r.named(top.get("waiting_sets", {}), "waiting_sets").items()
     )
     overlap = {q.name for q in queues} & {w.name for w in waiting_sets}
     if overlap:
         raise r.error("waiting_sets", f"names {sorted(overlap)} are also queue names")
+    standing: tuple[Point, ...] = ()
+    if top.get("standing") not in (None, []):
+        standing = r.points(top["standing"], "standing")
 
     groups_raw = top["groups"]
     if not isinstance(groups_raw, list) or not groups_raw:
@@ -507,6 +613,7 @@ def parse_scene(
         groups=tuple(groups),
         queues=queues,
         waiting_sets=waiting_sets,
+        standing=standing,
         model=model,
         dt_s=dt_s,
         warmup_s=warmup_s,
@@ -519,7 +626,7 @@ def parse_scene(
     return scene
 
 
-def _parse_group(r: _Reader, g: Any, f: str, queues, waiting_sets) -> Group:
+def _parse_group(r: FieldReader, g: Any, f: str, queues, waiting_sets) -> Group:
     g = r.mapping(g, f, allowed=_GROUP_KEYS, required=("name", "count", "journey", "speed"))
     name = g["name"]
     if not isinstance(name, str) or not name:
@@ -535,6 +642,18 @@ def _parse_group(r: _Reader, g: Any, f: str, queues, waiting_sets) -> Group:
         spawn = r.point(g["spawn"], f"{f}.spawn")
     else:
         spawn = _first_point(journey.steps[0], queues, waiting_sets)
+    rate = None
+    if g.get("arrival_rate_per_min") is not None:
+        rate = r.number(g["arrival_rate_per_min"], f"{f}.arrival_rate_per_min", minimum=0.0,
+                        exclusive=True)
+        if journey.kind != "path":
+            raise r.error(f"{f}.arrival_rate_per_min",
+                          f"Poisson arrivals need a 'path' journey (agents that leave), not "
+                          f"{journey.kind!r}")
+    party = r.int_range(g.get("party_size", 1), f"{f}.party_size", minimum=1)
+    if party[1] > count:
+        raise r.error(f"{f}.party_size", f"parties of up to {party[1]} do not fit a group of "
+                                         f"count {count}")
     return Group(
         name=name,
         count=count,
@@ -548,11 +667,44 @@ def _parse_group(r: _Reader, g: Any, f: str, queues, waiting_sets) -> Group:
         spawn=spawn,
         spawn_jitter_m=r.number(g.get("spawn_jitter_m", 0.5), f"{f}.spawn_jitter_m",
                                 minimum=0.0),
+        arrival_rate_per_min=rate,
+        party_size=party,
+        lateral_spread=r.number(g.get("lateral_spread", DEFAULT_LATERAL_SPREAD),
+                                f"{f}.lateral_spread", minimum=0.0, maximum=1.0),
+        lateral_drift=r.number(g.get("lateral_drift", DEFAULT_LATERAL_DRIFT),
+                               f"{f}.lateral_drift", minimum=0.0),
         field=f,
     )
 
 
-def _parse_speed(r: _Reader, s: Any, f: str) -> Speed:
+def _parse_waiting_set(r: FieldReader, wn: str, w: Any) -> WaitingSet:
+    """A waiting set from explicit ``positions`` or from a ring ``around`` a point (a party
+    standing together to chat)."""
+    f = f"waiting_sets.{wn}"
+    w = r.mapping(w, f, allowed=("positions", "wait_s", "around", "count", "radius_m"),
+                  required=("wait_s",))
+    wait_s = r.number(w["wait_s"], f"{f}.wait_s", minimum=0.0, exclusive=True)
+    if ("positions" in w) == ("around" in w):
+        raise r.error(f, "give exactly one of 'positions' (a list of points) or 'around' (a "
+                         "centre point, with 'count' and 'radius_m')")
+    if "positions" in w:
+        extra = sorted(set(w) & {"count", "radius_m"})
+        if extra:
+            raise r.error(f"{f}.{extra[0]}", "only with 'around'")
+        positions = r.points(w["positions"], f"{f}.positions")
+    else:
+        cx, cy = r.point(w["around"], f"{f}.around")
+        n = r.integer(w.get("count", 3), f"{f}.count", minimum=1)
+        rad = r.number(w.get("radius_m", 0.6), f"{f}.radius_m", minimum=0.0, exclusive=True)
+        if n > 1 and 2 * rad * math.sin(math.pi / n) < 0.45:
+            raise r.error(f"{f}.radius_m", f"{n} people on a ring of radius {rad} m stand "
+                                           f"closer than 0.45 m; use a larger radius_m")
+        positions = tuple((cx + rad * math.cos(2 * math.pi * k / n),
+                           cy + rad * math.sin(2 * math.pi * k / n)) for k in range(n))
+    return WaitingSet(name=wn, positions=positions, wait_s=wait_s, field=f)
+
+
+def _parse_speed(r: FieldReader, s: Any, f: str) -> Speed:
     if isinstance(s, (int, float)) and not isinstance(s, bool):
         return Speed(mean=r.number(s, f, minimum=0.0, exclusive=True), std=0.0)
     s = r.mapping(s, f, allowed=("mean", "std"), required=("mean",))
@@ -562,7 +714,7 @@ def _parse_speed(r: _Reader, s: Any, f: str) -> Speed:
     )
 
 
-def _parse_journey(r: _Reader, j: Any, f: str, queues, waiting_sets) -> Journey:
+def _parse_journey(r: FieldReader, j: Any, f: str, queues, waiting_sets) -> Journey:
     j = r.mapping(j, f, allowed=("kind", "steps"), required=("kind", "steps"))
     kind = j["kind"]
     if kind not in JOURNEY_KINDS:
@@ -579,10 +731,12 @@ def _parse_journey(r: _Reader, j: Any, f: str, queues, waiting_sets) -> Journey:
         if isinstance(s, (str, list)):
             steps.append(WaypointStep(point=r.point(s, sf), field=sf))
             continue
-        if not isinstance(s, dict) or len(set(s) & {"waypoint", "queue", "wait"}) != 1:
+        if not isinstance(s, dict) or len(set(s) & {"waypoint", "passage", "queue", "wait"}) != 1:
             raise r.error(sf, f"a step is a point (place name or [x, y]) or a mapping with "
-                              f"exactly one of 'waypoint', 'queue', 'wait'; got {s!r}")
-        if "waypoint" in s:
+                              f"exactly one of 'waypoint', 'passage', 'queue', 'wait'; got {s!r}")
+        if "passage" in s:
+            steps.append(_parse_passage(r, s, sf))
+        elif "waypoint" in s:
             s = r.mapping(s, sf, allowed=("waypoint", "distance_m"))
             steps.append(WaypointStep(
                 point=r.point(s["waypoint"], f"{sf}.waypoint"),
@@ -620,82 +774,47 @@ def _parse_journey(r: _Reader, j: Any, f: str, queues, waiting_sets) -> Journey:
             raise r.error(s.field, f"{key!r} appears twice in one journey{hint}; JuPedSim "
                                    f"allows one transition per stage and journey")
         used[key] = s.field
-    if kind == "path" and not isinstance(steps[-1], WaypointStep):
+    if kind == "path" and not isinstance(steps[-1], (WaypointStep, PassageStep)):
         raise r.error(f"{f}.steps[{len(steps) - 1}]", "a 'path' journey must end at a waypoint "
-                                                       "(where its agents leave the scene)")
+                                                       "or a passage (where its agents leave "
+                                                       "the scene)")
     return Journey(kind=kind, steps=tuple(steps))
+
+
+def _parse_passage(r: FieldReader, s: dict, sf: str) -> PassageStep:
+    s = r.mapping(s, sf, allowed=("passage", "distance_m", "margin_m"))
+    ends = s["passage"]
+    if not isinstance(ends, list) or len(ends) != 2:
+        raise r.error(f"{sf}.passage", f"a passage is two points [a, b] (a segment across a "
+                                       f"corridor or door), got {ends!r}")
+    a = r.point(ends[0], f"{sf}.passage[0]")
+    b = r.point(ends[1], f"{sf}.passage[1]")
+    step = PassageStep(
+        a=a, b=b,
+        distance_m=r.number(s.get("distance_m", DEFAULT_PASSAGE_DISTANCE_M),
+                            f"{sf}.distance_m", minimum=0.0, exclusive=True),
+        margin_m=r.number(s.get("margin_m", DEFAULT_PASSAGE_MARGIN_M), f"{sf}.margin_m",
+                          minimum=0.0),
+        field=f"{sf}.passage",
+    )
+    if step.half_width <= 0:
+        raise r.error(f"{sf}.passage", f"passage {list(a)} -> {list(b)} is "
+                                       f"{math.dist(a, b):.2f} m long, not longer than twice "
+                                       f"margin_m = {step.margin_m} m")
+    return step
 
 
 def _first_point(step: Step, queues, waiting_sets) -> Point:
     if isinstance(step, WaypointStep):
         return step.point
+    if isinstance(step, PassageStep):
+        return step.midpoint
     if isinstance(step, QueueStep):
         return next(q for q in queues if q.name == step.queue).positions[-1]
     return next(w for w in waiting_sets if w.name == step.waiting_set).positions[0]
 
 
 # ---------------------------------------------------------------------- helpers
-class _Reader:
-    """Typed access to the parsed YAML with the file and field path in every error."""
-
-    def __init__(self, source: str, places: Mapping[str, Any] | None) -> None:
-        self.source = source
-        self.places = places
-
-    def error(self, f: str, msg: str) -> ConfigError:
-        return ConfigError(f"{self.source}: {f or '<top level>'}: {msg}")
-
-    def mapping(self, value, f: str, *, allowed, required=()) -> dict:
-        if not isinstance(value, dict):
-            raise self.error(f, f"must be a mapping, got {type(value).__name__} {value!r}")
-        for k in value:
-            if k not in allowed:
-                raise self.error(f"{f}.{k}" if f else str(k),
-                                 f"unknown key {k!r} (allowed: {', '.join(allowed)})")
-        for k in required:
-            if k not in value:
-                raise self.error(f, f"missing required key {k!r}")
-        return value
-
-    def named(self, value, f: str) -> dict:
-        if not isinstance(value, dict):
-            raise self.error(f, f"must be a mapping of name -> definition, got {value!r}")
-        for k in value:
-            if not isinstance(k, str) or not k:
-                raise self.error(f, f"names must be non-empty strings, got {k!r}")
-        return value
-
-    def number(self, value, f: str, *, minimum: float | None = None,
-               exclusive: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(f, f"must be a number, got {value!r}")
-        v = float(value)
-        if not math.isfinite(v):
-            raise self.error(f, f"must be finite, got {value!r}")
-        if minimum is not None and (v <= minimum if exclusive else v < minimum):
-            raise self.error(f, f"must be {'>' if exclusive else '>='} {minimum}, got {value!r}")
-        return v
-
-    def point(self, value, f: str) -> Point:
-        if isinstance(value, str):
-            if self.places is None:
-                raise self.error(f, f"place {value!r} given by name, but no places are known "
-                                    f"(pass places=, or keep the scene in <site>/scenes/)")
-            if value not in self.places:
-                raise self.error(f, f"unknown place {value!r} (known: "
-                                    f"{', '.join(sorted(self.places))})")
-            p = self.places[value]
-            return (float(p.x), float(p.y)) if hasattr(p, "x") else (float(p[0]), float(p[1]))
-        if isinstance(value, (list, tuple)) and len(value) == 2:
-            return (self.number(value[0], f"{f}[0]"), self.number(value[1], f"{f}[1]"))
-        raise self.error(f, f"a point is a place name or [x, y] in metres, got {value!r}")
-
-    def points(self, value, f: str) -> tuple[Point, ...]:
-        if not isinstance(value, list) or not value:
-            raise self.error(f, f"must be a non-empty list of points, got {value!r}")
-        return tuple(self.point(v, f"{f}[{k}]") for k, v in enumerate(value))
-
-
 def _walkable_geometry(geometry):
     """The shapely geometry of a walkable area given as shapely or as a SiteGeometry."""
     geom = getattr(geometry, "walkable", geometry)
