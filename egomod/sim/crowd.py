@@ -1,9 +1,10 @@
 """Crowds on JuPedSim: run a :class:`~egomod.sim.scene.Scene` and record trajectories.
 
-:func:`simulate` builds one JuPedSim simulation (collision-free speed model, step ``dt_s``,
-0.01 s by default) over the site's walkable polygon, turns the scene into stages and journeys,
-lets the agents enter at their staggered start times, simulates a warm-up and then records every
-agent at a **fixed rate** (default 10 Hz, ``record_dt = 0.1`` s) as rows
+:func:`simulate` builds one JuPedSim simulation (the scene's model: collision-free speed by
+default, or social force; step ``dt_s``, 0.01 s by default) over the site's walkable polygon,
+turns the scene into stages and journeys, lets the agents enter at their staggered start times
+(or Poisson arrival times), simulates a warm-up and then records every agent at a **fixed
+rate** (default 10 Hz, ``record_dt = 0.1`` s) as rows
 ``(t [s], id, x [m], y [m], vx [m/s], vy [m/s])``.
 
 How the scene maps onto JuPedSim
@@ -33,9 +34,10 @@ How the scene maps onto JuPedSim
 
 Determinism
 -----------
-JuPedSim 1.4.2's collision-free speed model has no randomness; the only random choices are
-ours (entry jitter, desired speeds), each drawn from ``numpy.random.default_rng((seed, group,
-entry number))``. The same scene, geometry, seed and arguments give bit-identical trajectories;
+JuPedSim 1.4.2's collision-free speed and social force models have no randomness; the only
+random choices are ours (entry jitter, desired speeds, parties, passage offsets, arrival times),
+each drawn from ``numpy.random.default_rng((seed, group, entry number))`` (arrivals:
+``(seed, group, 2**31 - 1)``). The same scene, geometry, seed and arguments give bit-identical trajectories;
 ids are ours (0, 1, 2, … in order of entry, standing people first), not JuPedSim's
 process-wide agent counters. Groups without the new keys (passages, arrivals, parties) draw
 exactly what they drew before those keys existed, so the hand-made scenes run as they did.
@@ -379,16 +381,16 @@ class _Runner:
         scene.check_walkable(walk, note=" simulated (the largest connected part of the "
                                          "walkable area, passages narrower than an agent closed)")
         m = scene.model
-        self.sim = jps.Simulation(
-            model=jps.CollisionFreeSpeedModel(
+        if m.kind == "social_force":
+            model = jps.SocialForceModel(body_force=m.body_force, friction=m.friction)
+        else:
+            model = jps.CollisionFreeSpeedModel(
                 strength_neighbor_repulsion=m.strength_neighbor_repulsion,
                 range_neighbor_repulsion=m.range_neighbor_repulsion,
                 strength_geometry_repulsion=m.strength_geometry_repulsion,
                 range_geometry_repulsion=m.range_geometry_repulsion,
-            ),
-            geometry=walk,
-            dt=scene.dt_s,
-        )
+            )
+        self.sim = jps.Simulation(model=model, geometry=walk, dt=scene.dt_s)
         # Where an agent of each radius may enter: JuPedSim refuses agents within their radius
         # of a wall.
         self._spawn_area: dict[float, Any] = {}
@@ -481,14 +483,16 @@ class _Runner:
         return jid, nodes[0]
 
     def _agent_journey(self, g, rng: np.random.Generator, offset: float, speed: float,
-                       t: float) -> tuple[int, int | list[int]]:
+                       t: float, first: int = 0) -> tuple[int, int | list[int]]:
         """The own journey of one agent of a group that crosses passages.
 
         Passage points follow the agent's offset, a reflected random walk started at
         ``offset``; a loop without queues or waits is unrolled over the laps the rest of the run
-        needs at ``speed`` (capped at :data:`MAX_STAGES_PER_AGENT` stages).
+        needs at ``speed`` (capped at :data:`MAX_STAGES_PER_AGENT` stages). A cyclic journey
+        starts at step ``first`` of its period.
         """
         period = list(g.journey.expanded())
+        period = period[first:] + period[:first]
         cyclic = g.journey.kind != "path"
         laps = 1
         if cyclic and not any(isinstance(s, (QueueStep, WaitStep)) for s in period):
@@ -525,8 +529,9 @@ class _Runner:
             self.seats[sid] = _Seat(self.sim.get_stage(sid), p, math.inf)
             jid = self.sim.add_journey(self.jps.JourneyDescription([sid]))
             try:
-                aid = self.sim.add_agent(self.jps.CollisionFreeSpeedModelAgentParameters(
-                    position=p, journey_id=jid, stage_id=sid, desired_speed=0.5, radius=0.2))
+                aid = self.sim.add_agent(self._agent_parameters(
+                    position=p, journey_id=jid, stage_id=sid, desired_speed=0.5, radius=0.2,
+                    time_gap=1.0))
             except RuntimeError as exc:  # JuPedSim: too close to a wall or to another person
                 raise ConfigError(f"{self.scene.source or self.scene.name}: standing[{k}]: "
                                   f"cannot place a person at {p}: {exc}") from None
@@ -604,19 +609,22 @@ class _Runner:
         offset = 0.0
         if g.uses_passages:
             offset = float(rng.uniform(-g.lateral_spread, g.lateral_spread))
+        centre, first = g.spawn, 0
+        if g.spawn_along_journey:
+            centre, first = _point_along(g.journey.expanded(), float(rng.random()))
         entered = 0
         for member in range(size):
-            pos = self._spawn_position(g, rng)
+            pos = self._spawn_position(g, rng, centre)
             if pos is None:
                 break
             u = offset if member == 0 else _reflect(offset + rng.normal(0.0, PARTY_OFFSET_STD))
             if g.uses_passages:
-                jid, stage = self._agent_journey(g, rng, u, speed, t)
+                jid, stage = self._agent_journey(g, rng, u, speed, t, first)
             else:
                 jid, stage = gs.journey_id, gs.first_stage
             if isinstance(stage, list):  # a waiting set first: the least targeted seat
                 stage = min(stage, key=lambda s: self.seats[s].stage.count_targeting())
-            aid = self.sim.add_agent(self.jps.CollisionFreeSpeedModelAgentParameters(
+            aid = self.sim.add_agent(self._agent_parameters(
                 position=pos, journey_id=jid, stage_id=stage, desired_speed=speed,
                 radius=g.radius_m, time_gap=g.time_gap_s,
             ))
@@ -633,8 +641,23 @@ class _Runner:
             del gs.pending[:entered]
         return entered > 0
 
-    def _spawn_position(self, g, rng: np.random.Generator) -> tuple[float, float] | None:
-        """A free spot in the jitter disc round the group's spawn point, or None."""
+    def _agent_parameters(self, *, position, journey_id, stage_id, desired_speed, radius,
+                          time_gap):
+        """JuPedSim agent parameters of the scene's model (``time_gap``: CFSM only)."""
+        m = self.scene.model
+        if m.kind == "social_force":
+            return self.jps.SocialForceModelAgentParameters(
+                position=position, journey_id=journey_id, stage_id=stage_id,
+                desired_speed=desired_speed, radius=radius, mass=m.mass_kg,
+                reaction_time=m.reaction_time_s, agent_scale=m.agent_scale,
+                obstacle_scale=m.obstacle_scale, force_distance=m.force_distance_m)
+        return self.jps.CollisionFreeSpeedModelAgentParameters(
+            position=position, journey_id=journey_id, stage_id=stage_id,
+            desired_speed=desired_speed, radius=radius, time_gap=time_gap)
+
+    def _spawn_position(self, g, rng: np.random.Generator,
+                        centre: tuple[float, float]) -> tuple[float, float] | None:
+        """A free spot in the jitter disc round ``centre``, or None."""
         import shapely
 
         others = np.array([a.position for a in self.sim.agents()]).reshape(-1, 2)
@@ -643,7 +666,7 @@ class _Runner:
             # Uniform in the jitter disc; each failed try widens the search by 0.1 m.
             r = g.spawn_jitter_m * math.sqrt(rng.random()) + 0.1 * k
             a = rng.random() * 2 * math.pi
-            p = (g.spawn[0] + r * math.cos(a), g.spawn[1] + r * math.sin(a))
+            p = (centre[0] + r * math.cos(a), centre[1] + r * math.sin(a))
             if not area.contains(shapely.Point(p)):
                 continue
             if len(others) and np.min(np.hypot(*(others - p).T)) < 2 * g.radius_m + 0.2:
@@ -704,3 +727,19 @@ def _reflect(u: float) -> float:
     """``u`` reflected into [−1, 1] (a random walk's step off an edge bounces back)."""
     u = (u + 1.0) % 4.0 - 1.0  # period 4: [−1, 3)
     return 2.0 - u if u > 1.0 else u
+
+
+def _point_along(steps, fraction: float) -> tuple[tuple[float, float], int]:
+    """The point at ``fraction`` of the closed centre line through ``steps`` (passage
+    midpoints, waypoints, first queue or seat positions are not used: loops through passages
+    only) and the index of the step walked to next."""
+    centres = [s.midpoint if isinstance(s, PassageStep) else s.point for s in steps]
+    legs = [math.dist(a, b) for a, b in zip(centres, centres[1:] + centres[:1], strict=True)]
+    target = fraction * sum(legs)
+    for k, leg in enumerate(legs):
+        if target <= leg or k == len(legs) - 1:
+            w = min(target / leg, 1.0) if leg > 0 else 0.0
+            (x0, y0), (x1, y1) = centres[k], centres[(k + 1) % len(centres)]
+            return (x0 + w * (x1 - x0), y0 + w * (y1 - y0)), (k + 1) % len(centres)
+        target -= leg
+    raise AssertionError("unreachable")

@@ -58,8 +58,11 @@ from egomod.errors import ConfigError
 from egomod.io import one_line
 from egomod.sim.yaml_reader import FieldReader, Point
 
-MODEL_KINDS = ("collision_free_speed",)
-"""Operational models a scene may name (JuPedSim's ``CollisionFreeSpeedModel``)."""
+MODEL_KINDS = ("collision_free_speed", "social_force")
+"""Operational models a scene may name: JuPedSim's ``CollisionFreeSpeedModel`` (Tordeux et al.
+2016; the default, first-order: agents choose a direction and a speed) and ``SocialForceModel``
+(Helbing & Molnár 1995: second-order, with inertia; counter-flows through doors resolve by
+pushing past instead of locking, and paths wobble as real ones do)."""
 
 JOURNEY_KINDS = ("loop", "back_and_forth", "path")
 """``loop``: steps in order, then back to the first, forever. ``back_and_forth``: steps in
@@ -86,20 +89,31 @@ DEFAULT_LATERAL_DRIFT = 0.2
 # ---------------------------------------------------------------------- dataclasses
 @dataclass(frozen=True)
 class ModelParams:
-    """Parameters of JuPedSim's collision-free speed model (Tordeux et al. 2016).
+    """The pedestrian model and its parameters (defaults: JuPedSim 1.4.2's).
 
     Attributes
     ----------
     kind : str
-        ``"collision_free_speed"`` (the only model so far).
+        One of :data:`MODEL_KINDS`; only that model's parameters below may be given.
     strength_neighbor_repulsion : float
-        Strength of the repulsion from neighbours [m] (JuPedSim default 8.0).
+        ``collision_free_speed``: strength of the repulsion from neighbours [m] (8.0).
     range_neighbor_repulsion : float
-        Range of the repulsion from neighbours [m] (default 0.1).
+        ``collision_free_speed``: range of the repulsion from neighbours [m] (0.1).
     strength_geometry_repulsion : float
-        Strength of the repulsion from walls [m] (default 5.0).
+        ``collision_free_speed``: strength of the repulsion from walls [m] (5.0).
     range_geometry_repulsion : float
-        Range of the repulsion from walls [m] (default 0.02).
+        ``collision_free_speed``: range of the repulsion from walls [m] (0.02).
+    body_force, friction : float
+        ``social_force``: body force and friction coefficients of contacts [kg/s²]
+        (120000, 240000).
+    mass_kg : float
+        ``social_force``: agent mass [kg] (80).
+    reaction_time_s : float
+        ``social_force``: relaxation time towards the desired velocity [s] (0.5).
+    agent_scale, obstacle_scale : float
+        ``social_force``: strength of the repulsion from agents and from walls [N] (2000).
+    force_distance_m : float
+        ``social_force``: range of those repulsions [m] (0.08).
     """
 
     kind: str = "collision_free_speed"
@@ -107,6 +121,21 @@ class ModelParams:
     range_neighbor_repulsion: float = 0.1
     strength_geometry_repulsion: float = 5.0
     range_geometry_repulsion: float = 0.02
+    body_force: float = 120000.0
+    friction: float = 240000.0
+    mass_kg: float = 80.0
+    reaction_time_s: float = 0.5
+    agent_scale: float = 2000.0
+    obstacle_scale: float = 2000.0
+    force_distance_m: float = 0.08
+
+    def keys(self) -> tuple[str, ...]:
+        """The parameter names of this model's kind (``kind`` first)."""
+        return MODEL_KEYS[self.kind]
+
+    def to_dict(self) -> dict[str, Any]:
+        """``kind`` and this kind's parameters."""
+        return {k: getattr(self, k) for k in self.keys()}
 
 
 @dataclass(frozen=True)
@@ -282,6 +311,11 @@ class Group:
     lateral_drift : float
         Standard deviation of an agent's offset change from one passage to the next (default
         0.2); offsets are reflected into [−1, 1].
+    spawn_along_journey : bool
+        Agents enter at a random point along the journey's centre line (uniform by length)
+        and walk on from there, instead of at ``spawn`` (default False). Loops and
+        back-and-forth journeys through passages only: a long loop is populated at once, with
+        no warm-up lap.
     """
 
     name: str
@@ -298,6 +332,7 @@ class Group:
     party_size: tuple[int, int] = (1, 1)
     lateral_spread: float = DEFAULT_LATERAL_SPREAD
     lateral_drift: float = DEFAULT_LATERAL_DRIFT
+    spawn_along_journey: bool = False
     field: str = ""
 
     @property
@@ -430,7 +465,7 @@ class Scene:
             "description": self.description,
             "dt_s": self.dt_s,
             "warmup_s": self.warmup_s,
-            "model": {k: getattr(self.model, k) for k in _MODEL_KEYS},
+            "model": self.model.to_dict(),
             "queues": {
                 q.name: {"positions": [list(p) for p in q.positions],
                          "service_time_s": q.service_time_s}
@@ -456,6 +491,7 @@ class Scene:
                     "party_size": list(g.party_size),
                     "lateral_spread": g.lateral_spread,
                     "lateral_drift": g.lateral_drift,
+                    "spawn_along_journey": g.spawn_along_journey,
                     "journey": {"kind": g.journey.kind,
                                 "steps": [step(s) for s in g.journey.steps]},
                 }
@@ -464,19 +500,19 @@ class Scene:
         }
 
 
-_MODEL_KEYS = (
-    "kind",
-    "strength_neighbor_repulsion",
-    "range_neighbor_repulsion",
-    "strength_geometry_repulsion",
-    "range_geometry_repulsion",
-)
+MODEL_KEYS = {
+    "collision_free_speed": ("kind", "strength_neighbor_repulsion", "range_neighbor_repulsion",
+                             "strength_geometry_repulsion", "range_geometry_repulsion"),
+    "social_force": ("kind", "body_force", "friction", "mass_kg", "reaction_time_s",
+                     "agent_scale", "obstacle_scale", "force_distance_m"),
+}
+"""The ``model`` keys each model kind accepts."""
 _TOP_KEYS = ("description", "dt_s", "warmup_s", "model", "queues", "waiting_sets", "standing",
              "groups")
 _GROUP_KEYS = (
     "name", "count", "journey", "speed", "radius_m", "time_gap_s", "start_s", "interval_s",
     "spawn", "spawn_jitter_m", "arrival_rate_per_min", "party_size", "lateral_spread",
-    "lateral_drift",
+    "lateral_drift", "spawn_along_journey",
 )
 
 
@@ -552,18 +588,7 @@ def parse_scene(
     top = r.mapping(data, "", allowed=_TOP_KEYS, required=("groups",))
     model = ModelParams()
     if "model" in top:
-        m = r.mapping(top["model"], "model", allowed=_MODEL_KEYS)
-        kind = m.get("kind", "collision_free_speed")
-        if kind not in MODEL_KINDS:
-            raise r.error("model.kind", f"unknown model {kind!r}; expected one of {MODEL_KINDS}")
-        model = ModelParams(
-            kind=kind,
-            **{
-                k: r.number(m[k], f"model.{k}", minimum=0.0)
-                for k in _MODEL_KEYS[1:]
-                if k in m
-            },
-        )
+        model = parse_model(r, top["model"])
     dt_s = r.number(top.get("dt_s", 0.01), "dt_s", minimum=1e-4, exclusive=False)
     if dt_s > 0.1:
         raise r.error("dt_s", f"{dt_s} s is too coarse for the pedestrian model (use <= 0.1 s)")
@@ -572,27 +597,7 @@ def parse_scene(
     if not isinstance(description, str):
         raise r.error("description", f"must be text, got {description!r}")
 
-    queues = tuple(
-        Queue(
-            name=qn,
-            positions=r.points(q["positions"], f"queues.{qn}.positions"),
-            service_time_s=r.number(q["service_time_s"], f"queues.{qn}.service_time_s",
-                                    minimum=0.0, exclusive=True),
-            field=f"queues.{qn}",
-        )
-        for qn, q in (
-            (qn, r.mapping(q, f"queues.{qn}", allowed=("positions", "service_time_s"),
-                           required=("positions", "service_time_s")))
-            for qn, q in r.named(top.get("queues", {}), "queues").items()
-        )
-    )
-    waiting_sets = tuple(
-        _parse_waiting_set(r, wn, w)
-        for wn, w in r.named(top.get("waiting_sets", {}), "waiting_sets").items()
-    )
-    overlap = {q.name for q in queues} & {w.name for w in waiting_sets}
-    if overlap:
-        raise r.error("waiting_sets", f"names {sorted(overlap)} are also queue names")
+    queues, waiting_sets = _parse_stations(r, top.get("queues", {}), top.get("waiting_sets", {}))
     standing: tuple[Point, ...] = ()
     if top.get("standing") not in (None, []):
         standing = r.points(top["standing"], "standing")
@@ -626,6 +631,68 @@ def parse_scene(
     return scene
 
 
+def parse_model(r: FieldReader, m: Any, f: str = "model") -> ModelParams:
+    """The ``model`` section: ``kind`` (default ``collision_free_speed``) and its parameters."""
+    if not isinstance(m, dict):
+        raise r.error(f, f"must be a mapping, got {type(m).__name__} {m!r}")
+    kind = m.get("kind", "collision_free_speed")
+    if kind not in MODEL_KINDS:
+        raise r.error(f"{f}.kind", f"unknown model {kind!r}; expected one of {MODEL_KINDS}")
+    r.mapping(m, f, allowed=MODEL_KEYS[kind])
+    positive = {"mass_kg", "reaction_time_s"}
+    return ModelParams(kind=kind, **{
+        k: r.number(m[k], f"{f}.{k}", minimum=0.0, exclusive=k in positive)
+        for k in MODEL_KEYS[kind][1:] if k in m
+    })
+
+
+def parse_stations(queues: Any, waiting_sets: Any, *, source: str,
+                   places: Mapping[str, Any] | None = None, geometry=None
+                   ) -> tuple[tuple[Queue, ...], tuple[WaitingSet, ...]]:
+    """Validate the ``queues`` and ``waiting_sets`` sections of a scene on their own.
+
+    Flow templates (:mod:`egomod.sim.families`) hold these sections for the scenes they
+    generate; the same rules and messages apply. With ``geometry``, every position must lie
+    strictly inside the walkable area.
+    """
+    r = FieldReader(source, places)
+    qs, ws = _parse_stations(r, queues, waiting_sets)
+    if geometry is not None:
+        import shapely
+
+        geom = _walkable_geometry(geometry)
+        for st in (*qs, *ws):
+            for k, (x, y) in enumerate(st.positions):
+                if not geom.contains(shapely.Point(x, y)):
+                    raise r.error(f"{st.field}.positions[{k}]", f"point ({x:.3f}, {y:.3f}) m "
+                                                              f"is outside the walkable area")
+    return qs, ws
+
+
+def _parse_stations(r: FieldReader, queues_raw, waiting_raw):
+    queues = tuple(
+        Queue(
+            name=qn,
+            positions=r.points(q["positions"], f"queues.{qn}.positions"),
+            service_time_s=r.number(q["service_time_s"], f"queues.{qn}.service_time_s",
+                                    minimum=0.0, exclusive=True),
+            field=f"queues.{qn}",
+        )
+        for qn, q in (
+            (qn, r.mapping(q, f"queues.{qn}", allowed=("positions", "service_time_s"),
+                           required=("positions", "service_time_s")))
+            for qn, q in r.named(queues_raw, "queues").items()
+        )
+    )
+    waiting_sets = tuple(
+        _parse_waiting_set(r, wn, w) for wn, w in r.named(waiting_raw, "waiting_sets").items()
+    )
+    overlap = {q.name for q in queues} & {w.name for w in waiting_sets}
+    if overlap:
+        raise r.error("waiting_sets", f"names {sorted(overlap)} are also queue names")
+    return queues, waiting_sets
+
+
 def _parse_group(r: FieldReader, g: Any, f: str, queues, waiting_sets) -> Group:
     g = r.mapping(g, f, allowed=_GROUP_KEYS, required=("name", "count", "journey", "speed"))
     name = g["name"]
@@ -651,6 +718,14 @@ def _parse_group(r: FieldReader, g: Any, f: str, queues, waiting_sets) -> Group:
                           f"Poisson arrivals need a 'path' journey (agents that leave), not "
                           f"{journey.kind!r}")
     party = r.int_range(g.get("party_size", 1), f"{f}.party_size", minimum=1)
+    along = g.get("spawn_along_journey", False)
+    if not isinstance(along, bool):
+        raise r.error(f"{f}.spawn_along_journey", f"must be true or false, got {along!r}")
+    if along and (journey.kind == "path"
+                  or not any(isinstance(s, PassageStep) for s in journey.steps)
+                  or any(isinstance(s, (QueueStep, WaitStep)) for s in journey.steps)):
+        raise r.error(f"{f}.spawn_along_journey", "only for loop and back_and_forth journeys "
+                                                  "through passages (no queues or waits)")
     if party[1] > count:
         raise r.error(f"{f}.party_size", f"parties of up to {party[1]} do not fit a group of "
                                          f"count {count}")
@@ -673,6 +748,7 @@ def _parse_group(r: FieldReader, g: Any, f: str, queues, waiting_sets) -> Group:
                                 f"{f}.lateral_spread", minimum=0.0, maximum=1.0),
         lateral_drift=r.number(g.get("lateral_drift", DEFAULT_LATERAL_DRIFT),
                                f"{f}.lateral_drift", minimum=0.0),
+        spawn_along_journey=along,
         field=f,
     )
 
