@@ -37,10 +37,11 @@ Determinism
 JuPedSim 1.4.2's collision-free speed and social force models have no randomness; the only
 random choices are ours (entry jitter, desired speeds, parties, passage offsets, arrival times),
 each drawn from ``numpy.random.default_rng((seed, group, entry number))`` (arrivals:
-``(seed, group, 2**31 - 1)``). The same scene, geometry, seed and arguments give bit-identical trajectories;
-ids are ours (0, 1, 2, … in order of entry, standing people first), not JuPedSim's
-process-wide agent counters. Groups without the new keys (passages, arrivals, parties) draw
-exactly what they drew before those keys existed, so the hand-made scenes run as they did.
+``(seed, group, 2**31 - 1)``). The same scene, geometry, seed and arguments give
+bit-identical trajectories; ids are ours (0, 1, 2, … in order of entry, standing people
+first), not JuPedSim's process-wide agent counters. Groups without the new keys (passages,
+arrivals, parties) draw exactly what they drew before those keys existed, so the hand-made
+scenes run as they did.
 """
 
 from __future__ import annotations
