@@ -137,14 +137,15 @@ class MeanMoD:
                     ) -> MeanMoD:
         """Fit on a :class:`~egomod.sim.dataset.Dataset`'s targets, one shard at a time.
 
-        ``scenes`` defaults to every scene but the manifest's held-out test scene. The
-        targets are normalised with the manifest's ``flow_scale`` for ``horizon_s``.
+        ``scenes`` defaults to the dataset's *train* scenes (those EgoMoD is trained on; never
+        a validation or test scene). The targets are normalised with the manifest's
+        ``flow_scale`` for ``horizon_s``.
         """
         from egomod.train import targets_from_histograms
 
         key, scale, bins = _dataset_horizon(dataset, horizon_s)
         if scenes is None:
-            scenes = [s for s in dataset.scenes if s != dataset.test_scene]
+            scenes = dataset.splits["train"]
         parts = (targets_from_histograms(dataset.load_shard(s, [key])[key], flow_scale=scale,
                                          bins=bins) for s in scenes)
         return self.fit(parts)

@@ -4,7 +4,10 @@ Sub-commands (one module does the work for each; this file only parses and repor
 
     egomod mod build --trajectories FILE --resolution 0.3 --out mod.npz [--plot mod.png]
     egomod mod info FILE.npz [--plot mod.png]
+    egomod scenes generate --site hospital --count 200 --seed 0 --out scenes/hospital
     egomod simulate --site hospital --out data/hospital [--scenes ...] [--seed S] [--workers N]
+    egomod simulate --site hospital --scenes-dir scenes/hospital --out data/hospital_family
+    egomod simulate --site hospital --family 200 --out data/hospital_family
     egomod simulate --preview --site office --out ep.rrd
     egomod cameras --site hospital --scene h01_admissions [--plot cmp.png]
     egomod train --data data/hospital --out runs/hospital_10s [--horizon 10] [--preset cpu]
@@ -80,6 +83,23 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file", type=Path, metavar="MOD.npz")
     i.add_argument("--plot", type=Path, metavar="PNG")
 
+    sc = sub.add_parser("scenes", help="scene families drawn from a site's flow template")
+    scsub = sc.add_subparsers(dest="scenes_command", required=True, parser_class=OneLineParser)
+    g = scsub.add_parser(
+        "generate",
+        help="write N scene files drawn from the site's flows.yaml",
+        description="Draw a family of scenes from a site's flow template (maps/<site>/"
+        "flows.yaml): each switches a few circulation elements on, walks each loop and path "
+        "in a random sense (both senses occur, balanced) and splits a random number of people "
+        "among them. Writes DIR/<site>_s<seed>_<k>.yaml and DIR/family.json.",
+    )
+    g.add_argument("--site", required=True, help="site name or folder")
+    g.add_argument("--count", required=True, type=int, metavar="N", help="number of scenes")
+    g.add_argument("--seed", type=int, default=0, help="seed of the family (default 0)")
+    g.add_argument("--out", required=True, type=Path, metavar="DIR")
+    g.add_argument("--template", type=Path, metavar="YAML",
+                   help="a flow template (default: <site>/flows.yaml)")
+
     s = sub.add_parser(
         "simulate",
         help="generate the training set of a site (or preview one episode in rerun)",
@@ -92,9 +112,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, type=Path,
                    help="dataset folder (or the .rrd file with --preview)")
     s.add_argument("--scenes", nargs="+", metavar="SCENE", help="scene names (default: all)")
+    src = s.add_mutually_exclusive_group()
+    src.add_argument("--scenes-dir", type=Path, metavar="DIR",
+                     help="simulate the scene files in DIR (e.g. from `egomod scenes generate`)")
+    src.add_argument("--family", type=int, metavar="N",
+                     help="draw N scenes from the site's flow template (with --seed) into "
+                     "OUT/scenes and simulate them")
     s.add_argument("--seed", type=int, default=None, help="master seed (default 0)")
     s.add_argument("--workers", type=int, default=1, help="scenes in parallel (default 1)")
-    s.add_argument("--clips-per-scene", type=int, default=None, metavar="K")
+    s.add_argument("--clips-per-scene", type=int, default=None, metavar="K",
+                   help="samples per scene (default 185 for the site's scenes, 60 for a "
+                   "family or --scenes-dir)")
+    s.add_argument("--clip-stride", type=_positive_float, default=None, metavar="S",
+                   help="seconds between clips of a scene (default 1.5; 3 for a family)")
     s.add_argument("--config", type=Path, metavar="YAML",
                    help="a DatasetConfig YAML; command-line options override it")
     s.add_argument("--preview", action="store_true",
@@ -381,25 +411,66 @@ def _cmd_simulate(args) -> int:
         cfg["seed"] = args.seed
     if args.clips_per_scene is not None:
         cfg["clips_per_scene"] = args.clips_per_scene
+    if args.clip_stride is not None:
+        cfg["clip_stride_s"] = args.clip_stride
+    if args.scenes_dir is not None:
+        cfg["scenes_dir"] = str(args.scenes_dir)
+        cfg.pop("family_count", None)
+    if args.family is not None:
+        if args.family < 1:
+            raise InvalidArgumentError(f"--family must be >= 1 scenes, got {args.family}")
+        cfg["family_count"] = args.family
+        cfg.pop("scenes_dir", None)
     if args.workers < 1:
         raise InvalidArgumentError(f"--workers must be >= 1, got {args.workers}")
     config = DatasetConfig.from_dict(cfg)
     man = generate(config, args.out, workers=args.workers, progress=True)
     print(f"wrote {args.out}: {man['samples']} samples over {len(man['scenes'])} scenes "
           f"in {man['generation_seconds']:.0f} s (this run and any it resumed)")
-    stats = man["split_statistics"]
-    print(f"{'scene':28s} {'samples':>7s} {'flow std':>9s} {'mean corr':>9s}")
-    for name in man["scenes"]:
+    stats, splits = man["split_statistics"], man["splits"]
+    split_of = {name: k for k, names in splits.items() for name in names}
+    shown = man["scenes"] if len(man["scenes"]) <= 30 else [
+        *splits["test"], *splits["val"][:3], *splits["train"][:3]]
+    print(f"{'scene':28s} {'split':>5s} {'samples':>7s} {'flow std':>9s} {'mean corr':>9s}")
+    for name in shown:
         st = stats[name]
-        mark = "  <- held-out test scene" if name == man["test_scene"] else ""
-        print(f"{name:28s} {man['shards'][name]['samples']:7d} {st['flow_std']:9.3f} "
-              f"{st['mean_corr']:9.3f}{mark}")
+        mark = "  <- the paper's held-out scene" if name == man["test_scene"] else ""
+        print(f"{name:28s} {split_of[name]:>5s} {man['shards'][name]['samples']:7d} "
+              f"{st['flow_std']:9.3f} {st['mean_corr']:9.3f}{mark}")
+    if len(shown) < len(man["scenes"]):
+        print(f"... ({len(man['scenes']) - len(shown)} more in {args.out / 'manifest.json'})")
+    print(f"split by scene: {len(splits['train'])} train, {len(splits['val'])} val, "
+          f"{len(splits['test'])} test")
+    return 0
+
+
+def _cmd_scenes_generate(args) -> int:
+    from egomod.sim.families import (
+        family_balance,
+        generate_family,
+        load_flow_template,
+        write_family,
+    )
+
+    template = load_flow_template(args.site, args.template)
+    scenes = generate_family(template, count=args.count, seed=args.seed)
+    write_family(scenes, args.out, template=template, count=args.count, seed=args.seed)
+    people = [s.summary["people"] for s in scenes]
+    print(f"wrote {len(scenes)} scenes of site {template.site!r} to {args.out} (seed "
+          f"{args.seed}, template {template.source}): {min(people)}-{max(people)} people, "
+          f"median {sorted(people)[len(people) // 2]}")
+    balance = family_balance(scenes)
+    if balance:
+        print(f"{'loop / path':22s} {'forward':>8s} {'reverse':>8s}")
+        for name, b in sorted(balance.items()):
+            print(f"{name:22s} {b['forward']:8d} {b['reverse']:8d}")
     return 0
 
 
 COMMANDS = {
     ("mod", "build"): _cmd_mod_build,
     ("mod", "info"): _cmd_mod_info,
+    ("scenes", "generate"): _cmd_scenes_generate,
     ("simulate", None): _cmd_simulate,
     ("cameras", None): _cmd_cameras,
     ("train", None): _cmd_train,

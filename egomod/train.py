@@ -1,8 +1,9 @@
 """Training EgoMoD (paper §IV, Table III): cached frozen-encoder tokens + pose → future MoD.
 
 ``egomod train --data data/hospital --out runs/hospital_10s --horizon 10`` trains one model
-for one horizon on the training scenes of a dataset (the held-out test scene of its manifest
-is never read), with an 80/20 train/validation split of the training scenes' samples.
+for one horizon on the *train* scenes of a dataset and picks the best epoch on its *val*
+scenes (the split is by whole scene, in the manifest; test scenes are never read). A dataset
+without validation scenes (fewer than 3 scenes) keeps the last epoch as ``best.pt``.
 
 * Optimiser: AdamW (lr 1e-4, weight decay 1e-4), polynomial learning-rate decay to 0 over the
   run, batch 8 — Table III. The ``cpu`` preset keeps these except where its config says.
@@ -65,8 +66,6 @@ class TrainConfig:
         had barely moved after 6 epochs on the hospital).
     adam_eps : float
         AdamW's ε (PyTorch's default 1e-8).
-    val_fraction : float
-        Share of the training scenes' samples held out for validation.
     seed : int
     patch_dropout, feature_noise, feature_dropout, pose_translation_m, pose_yaw_deg : float
         The augmentations (0 switches one off).
@@ -83,7 +82,6 @@ class TrainConfig:
     weight_decay: float = 1e-4
     lr_power: float = 1.0
     adam_eps: float = 1e-8
-    val_fraction: float = 0.2
     seed: int = 0
     patch_dropout: float = 0.2
     feature_noise: float = 0.1
@@ -114,7 +112,7 @@ class TrainConfig:
             v = getattr(self, key)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"train config: {key} must be >= 0, got {v!r}")
-        for key in ("val_fraction", "patch_dropout", "feature_dropout"):
+        for key in ("patch_dropout", "feature_dropout"):
             v = getattr(self, key)
             if not (0 <= v < 1):
                 raise ConfigError(f"train config: {key} must be in [0, 1), got {v!r}")
@@ -408,17 +406,15 @@ def train(
             out.mkdir(parents=True, exist_ok=True)
         grid = ds.grid()
         encoder = encoder_from_config(config.encoder)
-        train_scenes = [s for s in ds.scenes if s != ds.test_scene]
+        split = ds.splits  # by whole scene: validation clips are not near-copies of training
         if dist.main:  # one process fills the feature cache; the others then read it
             from egomod.encoders import encode_dataset
 
             encode_dataset(ds.path, encoder, progress=progress)
         dist.barrier()
-        data = load_training_data(ds, encoder, config.horizon_s, train_scenes)
-        rng = np.random.default_rng([config.seed, 12345])
-        perm = rng.permutation(len(data))
-        n_val = int(round(config.val_fraction * len(data)))
-        val_idx, train_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
+        data = load_training_data(ds, encoder, config.horizon_s, split["train"] + split["val"])
+        is_val = np.isin(data.scene, split["val"])
+        val_idx, train_idx = np.flatnonzero(is_val), np.flatnonzero(~is_val)
         if len(train_idx) < config.batch_size:
             raise DatasetError(
                 f"{data_dir}: only {len(train_idx)} training samples for batch size "
@@ -468,6 +464,7 @@ def train(
             "dataset": str(Path(data_dir)),
             "dataset_manifest_sha": {k: v["sha256"] for k, v in ds.manifest["shards"].items()},
             "test_scene": ds.test_scene,
+            "splits": split,
             "grid": grid.to_dict(),
             "bins": ds.config.bins,
             "horizon_s": config.horizon_s,

@@ -14,10 +14,21 @@ One **sample** (paper §III-C, §V-C) is
 * ``ego``: the egocentric detections ``(t, x, y, α)`` of the clip (Local-StefMap's input).
 
 A dataset directory holds one shard per scene (``shard_<scene>.npz``, written atomically)
-and ``manifest.json`` (site, scenes, seed, resolved config, git SHA, shard list with sample
-counts and SHA-256, per-scene OOD statistics, the held-out test scene and the normalisation
-constants). Generation is resumable: a killed run keeps every finished shard; running the
-same command again verifies them against the manifest and generates only what is missing.
+and ``manifest.json`` (site, scenes, seed, resolved config, git SHA, every scene file's YAML
+and SHA-256, shard list with sample counts and SHA-256, per-scene OOD statistics, the split
+by scene, the paper's held-out scene and the normalisation constants). Generation is
+resumable: a killed run keeps every finished shard; running the same command again verifies
+them against the manifest and generates only what is missing.
+
+Scenes come from the site (``maps/<site>/scenes``, the hand-made "paper" scenes), from a
+folder of scene files (``scenes_dir``, e.g. a family written by ``egomod scenes generate``),
+or from a family drawn on the spot into ``<out>/scenes`` (``family_count``).
+
+**Splits are by whole scene** (:func:`split_scenes`): *test* scenes are never trained on
+(the paper's held-out scene, chosen by its out-of-distribution criterion, is always one of
+them), *validation* scenes pick the best checkpoint, *train* scenes are the rest. Clips of
+one scene are 1.5–3 s apart with overlapping targets, so a split by clip would validate on
+near-copies of training samples.
 """
 
 from __future__ import annotations
@@ -54,14 +65,23 @@ class DatasetConfig:
     site : str
         Site name or folder (``maps/<site>``).
     scenes : tuple of str
-        Scene names (file stems in ``maps/<site>/scenes``); empty = all scenes of the site.
+        Scene names (file stems); empty = all scenes of the source below.
+    scenes_dir : str or None
+        A folder of scene files to simulate (e.g. a family from ``egomod scenes generate``);
+        None = the site's own ``scenes/`` (unless ``family_count`` is set).
+    family_count : int
+        > 0: draw a family of this many scenes from the site's flow template with ``seed``
+        into ``<out>/scenes`` and simulate it (exclusive with ``scenes_dir``).
     seed : int
         Master seed; scene ``k`` is simulated with ``seed + k`` and its robot starts are drawn
         from ``numpy.random.default_rng([seed, k])``.
-    clips_per_scene : int
-        Samples per scene.
-    clip_stride_s : float
-        Time between the starts of consecutive clips of one scene [s].
+    clips_per_scene : int or None
+        Samples per scene. None: 185 for the site's own scenes (the paper's 2,500 clips over
+        14 scenes), 60 for a scene folder or family (hundreds of scenes).
+    clip_stride_s : float or None
+        Time between the starts of consecutive clips of one scene [s]. None: 1.5 s for the
+        site's own scenes, 3 s for a scene folder or family (60 clips then span 200 s of
+        crowd).
     clip_frames : int
         Frames per clip ``F`` (the paper's 8).
     clip_duration_s : float
@@ -84,13 +104,18 @@ class DatasetConfig:
     ego_rate_hz : float
         Rate of that detector [Hz]. At 10 Hz a walker moves less between frames than two
         noisy positions differ, and α would be noise; 2.5 Hz gives usable directions.
+    test_scenes, val_scenes : int
+        Scenes held out for testing and for validation (default 20 each), fewer in a small
+        dataset (see :func:`split_scenes`).
     """
 
     site: str = "hospital"
     scenes: tuple[str, ...] = ()
+    scenes_dir: str | None = None
+    family_count: int = 0
     seed: int = 0
-    clips_per_scene: int = 185
-    clip_stride_s: float = 1.5
+    clips_per_scene: int | None = None
+    clip_stride_s: float | None = None
     clip_frames: int = 8
     clip_duration_s: float = 2.0
     horizons_s: tuple[float, ...] = (10.0, 20.0)
@@ -102,9 +127,24 @@ class DatasetConfig:
     ego_p_detect: float = 0.9
     ego_noise_std: float = 0.1
     ego_rate_hz: float = 2.5
+    test_scenes: int = 20
+    val_scenes: int = 20
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenes", tuple(str(s) for s in self.scenes))
+        for key in ("family_count", "test_scenes", "val_scenes"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ConfigError(f"dataset config: {key} must be an integer >= 0, got {v!r}")
+        if self.family_count and self.scenes_dir is not None:
+            raise ConfigError("dataset config: give scenes_dir or family_count, not both")
+        if self.scenes_dir is not None:
+            object.__setattr__(self, "scenes_dir", str(self.scenes_dir))
+        many = self.family_count > 0 or self.scenes_dir is not None
+        if self.clips_per_scene is None:
+            object.__setattr__(self, "clips_per_scene", 60 if many else 185)
+        if self.clip_stride_s is None:
+            object.__setattr__(self, "clip_stride_s", 3.0 if many else 1.5)
         object.__setattr__(self, "horizons_s", tuple(float(h) for h in self.horizons_s))
         object.__setattr__(self, "camera", dict(self.camera))
         positive = {
@@ -231,6 +271,34 @@ def split_statistics(flows: np.ndarray) -> dict[str, float]:
     return {"flow_std": std, "mean_corr": float(corr.mean())}
 
 
+def split_scenes(names: Sequence[str], stats: dict[str, dict[str, float]], *, test: int,
+                 val: int, seed: int) -> dict[str, list[str]]:
+    """Split scenes into ``train``, ``val`` and ``test`` lists (disjoint, each sorted).
+
+    The paper's held-out scene (:func:`choose_test_scene` on ``stats``) is always a test
+    scene. With ``n`` scenes, ``min(test, max(1, n // 5))`` are test scenes and
+    ``min(val, max(1, n // 7))`` validation scenes (none with fewer than 2 and 3 scenes);
+    the others than the paper's are drawn with ``numpy.random.default_rng([seed, 7])``. 14
+    scenes give 2 / 2 / 10, 100 give 20 / 14 / 66, 200 give 20 / 20 / 160 (test / val /
+    train).
+    """
+    names = sorted(names)
+    n = len(names)
+    n_test = min(test, max(1, n // 5)) if n >= 2 and test > 0 else 0
+    n_val = min(val, max(1, n // 7)) if n >= 3 and val > 0 else 0
+    out: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    if n_test:
+        first = choose_test_scene({k: stats[k] for k in names})
+        rest = [s for s in names if s != first]
+        order = [rest[i] for i in np.random.default_rng([seed, 7]).permutation(len(rest))]
+        out["test"] = sorted([first, *order[:n_test - 1]])
+        out["val"] = sorted(order[n_test - 1:n_test - 1 + n_val])
+        out["train"] = sorted(order[n_test - 1 + n_val:])
+    else:
+        out["train"] = names
+    return out
+
+
 def choose_test_scene(stats: dict[str, dict[str, float]]) -> str:
     """The held-out scene by the paper's criterion: highest flow std, lowest mean correlation.
 
@@ -248,12 +316,14 @@ def choose_test_scene(stats: dict[str, dict[str, float]]) -> str:
 
 # ---------------------------------------------------------------------- one scene
 def generate_scene(
-    config: DatasetConfig, scene_index: int, scene_name: str, *, progress: bool = False
+    config: DatasetConfig, scene_index: int, scene_name: str, *, progress: bool = False,
+    scene_path: str | os.PathLike | None = None,
 ) -> dict[str, np.ndarray]:
     """Simulate one scene and build its samples (the unit of work of a shard).
 
-    Returns the shard's arrays (see the module doc); deterministic in
-    ``(config, scene_index)``.
+    ``scene_path`` is the scene file (default ``<site>/scenes/<scene_name>.yaml``). Returns the
+    shard's arrays (see the module doc); deterministic in ``(config, scene_index)`` and the
+    scene file.
     """
     from egomod.maps import Site
     from egomod.sim.camera import CameraConfig
@@ -269,7 +339,9 @@ def generate_scene(
     grid = site.occupancy.grid
     if abs(grid.resolution - config.resolution) > 1e-12:
         grid = geometry.grid(config.resolution)
-    scene = load_scene(site.directory / "scenes" / f"{scene_name}.yaml")
+    if scene_path is None:
+        scene_path = site.directory / "scenes" / f"{scene_name}.yaml"
+    scene = load_scene(scene_path, places=site.places, geometry=geometry)
     routes = list(load_routes(site.directory / "routes.yaml", geometry=geometry).values())
     camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
                                      **config.camera})
@@ -393,7 +465,10 @@ def _check_output_dir(out: Path, config: DatasetConfig) -> dict | None:
                 f"{new.get(k)!r} now); use another --out or the same settings to resume"
             )
         return manifest
-    if out.exists() and any(p for p in out.iterdir() if not p.name.startswith(".")):
+    # A family dataset writes its scene folder first: a run killed right then left only that.
+    ok = {"scenes"} if config.family_count else set()
+    if out.exists() and any(p for p in out.iterdir()
+                            if not p.name.startswith(".") and p.name not in ok):
         raise DatasetError(
             f"{out}: not empty and has no {MANIFEST} (not a dataset, or a partial copy); "
             "choose an empty or new folder"
@@ -432,16 +507,30 @@ def generate(
         interrupt a run).
     """
     from egomod.maps import Site
-    from egomod.sim.scene import list_scenes
 
     out = Path(out)
     site = Site.load(config.site)
-    available = [p.stem for p in list_scenes(site.directory)]
-    scenes = list(config.scenes) or available
-    unknown = [s for s in scenes if s not in available]
-    if unknown:
-        raise ConfigError(f"unknown scene(s) {unknown} for site {config.site!r}: {available}")
     manifest = _check_output_dir(out, config)
+    if config.family_count:
+        _write_family_scenes(config, site, out / "scenes")  # identical on a resume
+    paths = _scene_paths(config, site, out)
+    scenes = list(config.scenes) or list(paths)
+    unknown = [s for s in scenes if s not in paths]
+    if unknown:
+        where = config.scenes_dir or f"site {config.site!r}"
+        raise ConfigError(f"unknown scene(s) {unknown} in {where}: {sorted(paths)}")
+    files = {}
+    for name in scenes:  # the file's name only: no path of this machine in the manifest
+        text = paths[name].read_text(encoding="utf-8")
+        files[name] = {"file": paths[name].name, "sha256": _sha256(paths[name]), "yaml": text}
+    if manifest is not None:
+        for name in scenes:
+            old = manifest.get("scene_files", {}).get(name, {}).get("sha256")
+            if old != files[name]["sha256"]:
+                raise DatasetError(
+                    f"{out}: scene {name!r} ({paths[name]}) is not the file this dataset was "
+                    f"started with (SHA-256 {str(old)[:12]} there, {files[name]['sha256'][:12]} "
+                    f"now); use another --out, or restore the scene file to resume")
     out.mkdir(parents=True, exist_ok=True)
     if manifest is None:
         manifest = {
@@ -452,6 +541,10 @@ def generate(
             "seed": config.seed,
             "config": config.to_dict(),
             "git_sha": git_sha(),
+            "scene_source": ("family in scenes/" if config.family_count else
+                             config.scenes_dir if config.scenes_dir is not None else
+                             "the site's scenes/"),
+            "scene_files": files,
             "shards": {},
             "complete": False,
         }
@@ -488,7 +581,7 @@ def generate(
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(_timed_scene, config, k, s): s for k, s in todo}
+            futs = {pool.submit(_timed_scene, config, k, s, paths[s]): s for k, s in todo}
             for fut in as_completed(futs):
                 arrays, seconds = fut.result()
                 land(futs[fut], arrays, seconds)
@@ -496,7 +589,7 @@ def generate(
                     bar.update()
     else:
         for k, s in todo:
-            arrays, seconds = _timed_scene(config, k, s)
+            arrays, seconds = _timed_scene(config, k, s, paths[s])
             land(s, arrays, seconds)
             if bar is not None:
                 bar.update()
@@ -508,10 +601,42 @@ def generate(
     return manifest
 
 
-def _timed_scene(config: DatasetConfig, k: int, name: str) -> tuple[dict, float]:
+def _timed_scene(config: DatasetConfig, k: int, name: str, path: Path) -> tuple[dict, float]:
     t = time.perf_counter()
-    arrays = generate_scene(config, k, name)
+    arrays = generate_scene(config, k, name, scene_path=path)
     return arrays, time.perf_counter() - t
+
+
+def _scene_paths(config: DatasetConfig, site, out: Path) -> dict[str, Path]:
+    """Scene name → file, from the config's source of scenes (see :class:`DatasetConfig`)."""
+    from egomod.sim.families import FAMILY_FILE, scene_files
+    from egomod.sim.scene import list_scenes
+
+    if config.family_count:
+        files = scene_files(out / "scenes")
+    elif config.scenes_dir is not None:
+        d = Path(config.scenes_dir)
+        files = scene_files(d)
+        fam = d / FAMILY_FILE
+        if fam.is_file():
+            fam_site = json.loads(fam.read_text()).get("site")
+            if fam_site != site.name:
+                raise ConfigError(f"{d}: a scene family of site {fam_site!r}, not of "
+                                  f"{site.name!r}; give --site {fam_site}")
+    else:
+        files = list_scenes(site.directory)
+    return {p.stem: p for p in files}
+
+
+def _write_family_scenes(config: DatasetConfig, site, folder: Path) -> None:
+    """Draw the config's family (``family_count`` scenes, ``seed``) into ``folder``."""
+    from egomod.sim.families import generate_family, load_flow_template, write_family
+
+    template = load_flow_template(site.directory)
+    scenes = generate_family(template, count=config.family_count, seed=config.seed)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    write_family(scenes, folder, template=template, count=config.family_count,
+                 seed=config.seed)
 
 
 def _finalise(out: Path, manifest: dict, config: DatasetConfig) -> None:
@@ -525,13 +650,15 @@ def _finalise(out: Path, manifest: dict, config: DatasetConfig) -> None:
                 if any(np.any(f > 0) for f in flows.values()) else 1.0, 1.0)
     for name, f in flows.items():
         stats[name] = split_statistics(np.clip(f / scale, 0, 1))
-    test = choose_test_scene(stats) if len(stats) > 1 else None
-    # Normalisation from the training scenes only: the held-out scene stays unseen.
+    splits = split_scenes(list(stats), stats, test=config.test_scenes, val=config.val_scenes,
+                          seed=config.seed)
+    test = choose_test_scene(stats) if splits["test"] else None
+    # Normalisation from the training scenes only: validation and test scenes stay unseen.
     norm = {"entropy_scale": math.log(config.bins), "flow_scale": {}}
     for h in config.horizons_s:
         vals = []
         for name in manifest["scenes"]:
-            if name == test:
+            if name not in splits["train"]:
                 continue
             with np.load(out / manifest["shards"][name]["file"]) as z:
                 f = z[config.horizon_key(h)].sum(axis=-1)
@@ -539,6 +666,7 @@ def _finalise(out: Path, manifest: dict, config: DatasetConfig) -> None:
         v = np.concatenate(vals) if vals else np.zeros(0)
         norm["flow_scale"][f"{h:g}"] = float(max(np.percentile(v, 99), 1.0)) if v.size else 1.0
     manifest["split_statistics"] = stats
+    manifest["splits"] = splits
     manifest["test_scene"] = test
     manifest["normalisation"] = norm
     manifest["samples"] = int(sum(e["samples"] for e in manifest["shards"].values()))
@@ -569,7 +697,20 @@ class Dataset:
 
     @property
     def test_scene(self) -> str | None:
+        """The paper's held-out scene (its out-of-distribution criterion); a test scene."""
         return self.manifest.get("test_scene")
+
+    @property
+    def splits(self) -> dict[str, list[str]]:
+        """``{"train": [...], "val": [...], "test": [...]}``, disjoint, by whole scene.
+
+        A dataset written before splits existed has the paper's scene as its only test scene
+        and no validation scene.
+        """
+        if "splits" in self.manifest:
+            return {k: list(v) for k, v in self.manifest["splits"].items()}
+        test = [self.test_scene] if self.test_scene else []
+        return {"train": [s for s in self.scenes if s not in test], "val": [], "test": test}
 
     def load_shard(self, scene: str, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """The arrays of one scene's shard (all, or only ``keys``)."""

@@ -655,7 +655,7 @@ def write_family(scenes: list[GeneratedScene], out: str | os.PathLike, *,
     out = Path(out)
     meta = {
         "format": "egomod.scene_family", "version": 1, "site": template.site,
-        "template": template.source, "template_sha256": template.sha256,
+        "template": Path(template.source).name, "template_sha256": template.sha256,
         "count": count, "seed": seed,
         "scenes": [{"name": s.name, "file": f"{s.name}.yaml", "sha256": s.sha256,
                     **s.summary} for s in scenes],
