@@ -476,9 +476,9 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
     ``m`` uniform in ``elements_per_scene`` but at most ``N // PEOPLE_PER_ELEMENT`` (so that
     flows are not spread a person thin), drawn without replacement with odds in proportion to
     their ``frequency``, at least one of them a loop (when the template has loops). Every
-    directed element (loop, path) then occurs in at least two scenes when
-    ``count >= 2`` (added where missing), with as many forward as reverse occurrences (± 1,
-    random order).
+    directed element (loop, path) then occurs in at least two scenes when ``count >= 2``
+    (added where a scene has room, else in place of an element that scene can spare), with as
+    many forward as reverse occurrences (± 1, random order).
     """
     rng = np.random.default_rng([seed, count, 0])
     els = template.elements
@@ -498,16 +498,36 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
             left = np.flatnonzero(~active[k])
             active[k, int(rng.choice(left, p=freq[left] / freq[left].sum()))] = True
     senses = np.zeros((count, n_el), dtype=np.int8)  # +1 forward, -1 reverse, 0 undirected
-    for j, e in enumerate(template.elements):
-        if not e.directed:
-            continue
-        need = min(2, count)
+    directed = np.array([e.directed for e in els])
+    need = min(2, count)
+    for j in np.flatnonzero(directed):
         while active[:, j].sum() < need:
-            active[int(rng.choice(np.flatnonzero(~active[:, j]))), j] = True
+            _add_occurrence(active, j, hi, loops, directed, need, rng)
+    for j in np.flatnonzero(directed):
         where = np.flatnonzero(active[:, j])
         signs = np.array([1, -1] * (len(where) // 2 + 1), dtype=np.int8)[:len(where)]
         senses[where, j] = rng.permutation(signs)
     return active, senses, people
+
+
+def _add_occurrence(active, j: int, hi: int, loops, directed, need: int, rng) -> None:
+    """Switch element ``j`` on in one more scene: one with room for another element if any;
+    else one where it can take the place of an element that is not needed there (not a
+    directed element at its minimum count, not the scene's only loop)."""
+    free = np.flatnonzero(~active[:, j])
+    room = free[active[free].sum(axis=1) < hi]
+    if len(room):
+        active[int(rng.choice(room)), j] = True
+        return
+    for k in rng.permutation(free):
+        spare = [i for i in np.flatnonzero(active[k])
+                 if not (directed[i] and active[:, i].sum() <= need)
+                 and not (loops[i] and not loops[j] and active[k, loops].sum() == 1)]
+        if spare:
+            active[k, int(rng.choice(spare))] = False
+            active[k, j] = True
+            return
+    active[int(rng.choice(free)), j] = True  # a family too small for the limit: exceed it
 
 
 def _draw_scene(template: FlowTemplate, k: int, seed: int, attempt: int, active, senses,
