@@ -652,7 +652,7 @@ def read_trajectories(path: str | os.PathLike, *, frame_rate: float = 25.0) -> n
 
     * **ETH/UCY text**, whitespace/tab separated, no header: 4 columns
       ``frame id x y`` or 5 columns ``frame id label x y`` (the copy in
-      ``shared/data/ethucy`` adds an integer label column, ignored). Frames are converted to
+      ``data/ethucy`` adds an integer label column, ignored). Frames are converted to
       seconds with ``t = frame / frame_rate``; the benchmark's frames are at 25 fps (samples
       every 10 frames = 0.4 s), hence the default.
     * **CSV with a header** naming at least ``t``, ``id``, ``x``, ``y`` (any order; other

@@ -7,8 +7,7 @@ import pytest
 from egomod.cli import main
 from egomod.mod import MapOfDynamics
 
-STUDENTS = Path(__file__).resolve().parents[2] / "shared" / "data" / "ethucy" / \
-    "students003_train.txt"
+STUDENTS = Path(__file__).resolve().parents[1] / "data" / "ethucy" / "students003_train.txt"
 
 
 def test_mod_build_end_to_end(tmp_path, capsys):
@@ -76,8 +75,23 @@ def test_simulate_cli_tiny_and_resume_message(tmp_path, capsys):
             "--out", str(out)]
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "4 samples over 2 scenes" in text and "held-out test scene" in text
+    assert "4 samples over 2 scenes" in text and "the paper's held-out scene" in text
     assert "flow std" in text and "office_fast" in text
+    assert "split by scene: 1 train, 0 val, 1 test" in text
+    # a family drawn from the office's flow template, simulated in one command
+    fam = tmp_path / "fam"
+    assert main(["simulate", "--config", str(cfg), "--family", "3", "--seed", "4",
+                 "--out", str(fam)]) == 0
+    text = capsys.readouterr().out
+    assert "6 samples over 3 scenes" in text and "1 train, 1 val, 1 test" in text
+    assert len(list((fam / "scenes").glob("office_s4_*.yaml"))) == 3
+    assert main(["simulate", "--config", str(cfg), "--family", "0", "--out",
+                 str(tmp_path / "f0")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--family must be >= 1" in err[0]
+    assert main(["simulate", "--config", str(cfg), "--scenes-dir", str(tmp_path / "none"),
+                 "--out", str(tmp_path / "f1")]) == 2
+    assert "no such scenes folder" in capsys.readouterr().err
     # unknown key in the config: one line, exit 2
     cfg.write_text("site: office\nfps: 3\n")
     assert main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2

@@ -22,7 +22,7 @@ from egomod.mod import (
     write_trajectories_csv,
 )
 
-ETHUCY = Path(__file__).resolve().parents[2] / "shared" / "data" / "ethucy"
+ETHUCY = Path(__file__).resolve().parents[1] / "data" / "ethucy"  # shipped, data/README.md
 G22 = GridSpec(origin=(0.0, 0.0), resolution=1.0, shape=(2, 2))
 Q = math.pi / 4  # bin width for B = 8
 

@@ -1,3 +1,4 @@
+import hashlib
 import json
 import math
 
@@ -13,6 +14,7 @@ from egomod.sim.dataset import (
     choose_test_scene,
     generate,
     positions_at,
+    split_scenes,
     split_statistics,
     window_mod,
 )
@@ -163,3 +165,74 @@ def test_bad_configs():
         DatasetConfig(clips_per_scene=0)
     with pytest.raises(ConfigError, match="unknown scene"):
         generate(DatasetConfig(site="office", scenes=("nope",)), "/tmp/never", progress=False)
+
+
+# ---------------------------------------------------------------------- splits and families
+@pytest.mark.parametrize(("n", "sizes"), [(1, (1, 0, 0)), (2, (1, 0, 1)), (3, (1, 1, 1)),
+                                          (14, (10, 2, 2)), (100, (66, 14, 20)),
+                                          (200, (160, 20, 20))])
+def test_scenes_split_whole_and_disjoint_with_the_papers_scene_in_test(n, sizes):
+    names = [f"s{k:03d}" for k in range(n)]
+    rng = np.random.default_rng(n)
+    stats = {s: {"flow_std": float(rng.random()), "mean_corr": float(rng.random())}
+             for s in names}
+    split = split_scenes(names, stats, test=20, val=20, seed=0)
+    assert (len(split["train"]), len(split["val"]), len(split["test"])) == sizes
+    assert sorted(split["train"] + split["val"] + split["test"]) == names  # no scene twice
+    if n >= 2:
+        assert choose_test_scene(stats) in split["test"]
+    assert split == split_scenes(list(reversed(names)), stats, test=20, val=20, seed=0)
+    assert n < 14 or split != split_scenes(names, stats, test=20, val=20, seed=1)
+
+
+FAMILY = dict(site="office", family_count=4, clips_per_scene=2, clip_stride_s=1.0,
+              horizons_s=(3.0, 5.0), warmup_s=2.0, camera={"width_px": 16, "height_px": 16})
+
+
+def test_a_family_dataset_records_each_scene_file_and_splits_by_scene(tmp_path):
+    out = tmp_path / "fam"
+    generate(DatasetConfig(**FAMILY), out, progress=False)
+    ds = Dataset(out)
+    files = sorted((out / "scenes").glob("*.yaml"))
+    assert ds.scenes == [p.stem for p in files] == [f"office_s0_{k:04d}" for k in range(4)]
+    for p in files:
+        entry = ds.manifest["scene_files"][p.stem]
+        assert entry["yaml"] == p.read_text() and entry["file"] == p.name
+        assert entry["sha256"] == hashlib.sha256(p.read_bytes()).hexdigest()
+    split = ds.splits
+    assert sorted(sum(split.values(), [])) == ds.scenes
+    assert len(split["test"]) == len(split["val"]) == 1 and ds.test_scene in split["test"]
+    # normalisation comes from the train scenes only
+    f = np.concatenate([ds.load_shard(s, ["hist_3"])["hist_3"].sum(-1).ravel()
+                        for s in split["train"]])
+    assert ds.manifest["normalisation"]["flow_scale"]["3"] == pytest.approx(
+        max(np.percentile(f[f > 0], 99), 1.0))
+    # the same command resumes (nothing to do) and rewrites the family identically
+    landed = []
+    generate(DatasetConfig(**FAMILY), out, progress=False, on_shard=landed.append)
+    assert landed == []
+
+
+def test_a_changed_scene_file_refuses_to_resume(tmp_path):
+    from egomod.sim.families import generate_family, load_flow_template, write_family
+
+    template = load_flow_template("office")
+    write_family(generate_family(template, count=3, seed=9), tmp_path / "scenes",
+                 template=template, count=3, seed=9)
+    cfg = {**FAMILY, "family_count": 0, "scenes_dir": str(tmp_path / "scenes")}
+    out = tmp_path / "ds"
+
+    def kill(scene):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        generate(DatasetConfig(**cfg), out, progress=False, on_shard=kill)
+    edited = tmp_path / "scenes" / "office_s9_0002.yaml"
+    edited.write_text(edited.read_text().replace("warmup_s: 30.0", "warmup_s: 31.0"))
+    with pytest.raises(DatasetError, match="office_s9_0002.*not the file this dataset"):
+        generate(DatasetConfig(**cfg), out, progress=False)
+    with pytest.raises(ConfigError, match="a scene family of site 'office', not of 'hospital'"):
+        generate(DatasetConfig(**{**cfg, "site": "hospital"}), tmp_path / "other",
+                 progress=False)
+    with pytest.raises(ConfigError, match="scenes_dir or family_count, not both"):
+        DatasetConfig(**{**cfg, "family_count": 2})

@@ -364,7 +364,6 @@ class _GroupState:
     draws: int = 0  # entry attempts so far: seeds each attempt's generator
     pending: list[float] = field(default_factory=list)  # entry times not yet placed, sorted
     present: int = 0  # agents of the group in the simulation now
-    waypoint_stage: dict[int, int] = field(default_factory=dict)  # step index → shared stage
 
 
 class _Runner:

@@ -68,7 +68,7 @@ MAX_DENSITY = 0.7
 """Most people per square metre of an element's route (length × narrowest passage) a template
 may ask for [1/m²]; denser crowds jam in the collision-free speed model."""
 
-PEOPLE_PER_ELEMENT = 8
+PEOPLE_PER_ELEMENT = 10
 """A scene of N people switches on at most ``N // 6`` elements (and at least the template's
 minimum): thin flows of one or two people per element look like nothing a building has."""
 
