@@ -163,3 +163,26 @@ def test_the_cli_generates_and_refuses_a_bad_template_in_one_line(tmp_path, caps
     assert main(["scenes", "generate", "--site", "office", "--count", "0", "--out",
                  str(tmp_path / "none")]) == 2
     assert "count must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_people_are_split_by_weight_within_each_elements_bounds():
+    import numpy as np
+
+    from egomod.sim.families import _fit_shares
+
+    assert _fit_shares(10, np.array([1.0, 1.0]), [(1, 9), (1, 9)]) == [5, 5]
+    # 20 people, the first element holds at most 6: the other takes the rest
+    assert _fit_shares(20, np.array([1.0, 1.0]), [(2, 6), (2, 40)]) == [6, 14]
+    # 10 people, both full at 6 + 4: the bounds win
+    assert _fit_shares(12, np.array([1.0, 3.0]), [(2, 6), (2, 4)]) == [6, 4]
+    # minimums above the total: the minimums win
+    assert _fit_shares(3, np.array([1.0, 1.0, 1.0]), [(2, 5)] * 3) == [2, 2, 2]
+    assert _fit_shares(7, np.array([1.0, 1.0, 1.0]), [(1, 9)] * 3) == [3, 2, 2]
+
+
+def test_a_family_uses_the_people_it_draws(office):
+    scenes = generate_family(office, count=30, seed=5)
+    people = sorted(s.summary["people"] for s in scenes)
+    lo, hi = office.people
+    assert lo <= people[0] and people[-1] <= hi + 2
+    assert people[len(people) // 2] >= (lo + hi) / 2 - 2  # not squeezed by element bounds

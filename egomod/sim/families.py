@@ -39,7 +39,6 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -494,7 +493,10 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
         if loops.any():
             first = int(rng.choice(np.flatnonzero(loops), p=freq[loops] / freq[loops].sum()))
             active[k, first] = True
-        while active[k].sum() < m:
+        room = np.array([e.people[1] for e in els])
+        # m elements, and more (up to the range's maximum) while they cannot hold N people
+        while active[k].sum() < m or (room[active[k]].sum() < people[k]
+                                      and active[k].sum() < hi):
             left = np.flatnonzero(~active[k])
             active[k, int(rng.choice(left, p=freq[left] / freq[left].sum()))] = True
     senses = np.zeros((count, n_el), dtype=np.int8)  # +1 forward, -1 reverse, 0 undirected
@@ -548,12 +550,11 @@ def _draw_scene(template: FlowTemplate, k: int, seed: int, attempt: int, active,
                          for i in range(n)]
     walking = max(total - len(standing), len(els))
     weights = np.array([e.weight for e, _ in els]) * rng.uniform(0.5, 1.5, len(els))
-    shares = _round_shares(walking, weights)
+    shares = _fit_shares(walking, weights, [e.people for e, _ in els])
     spread = round(float(rng.uniform(0.3, 0.7)), 3)
     drift = round(float(rng.uniform(0.05, 0.2)), 3)
     groups, used_q, used_w, summary_els = [], set(), set(), []
     for (e, sense), n in zip(els, shares, strict=True):
-        n = int(np.clip(n, e.people[0], e.people[1]))
         speed = round(float(rng.uniform(*template.speed)), 3)
         n_counter = 0
         if e.directed and n >= 2:
@@ -612,14 +613,29 @@ def _draw_scene(template: FlowTemplate, k: int, seed: int, attempt: int, active,
     return data, summary
 
 
-def _round_shares(total: int, weights: np.ndarray) -> list[int]:
-    """``total`` split in proportion to ``weights`` (largest remainder), each share >= 1."""
+def _fit_shares(total: int, weights: np.ndarray, bounds) -> list[int]:
+    """``total`` split in proportion to ``weights`` within each share's ``[lo, hi]`` bounds.
+
+    Largest-remainder rounding, then shares clipped to their bounds and what clipping took
+    away (or added) handed to (taken from) the others in proportion to their weights, one at
+    a time, while there is room. The sum is ``total`` unless the bounds forbid it.
+    """
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
     raw = total * weights / weights.sum()
-    out = np.maximum(np.floor(raw).astype(int), 1)
-    for i in np.argsort(-(raw - np.floor(raw)), kind="stable"):
-        if out.sum() >= total:
-            break
+    out = np.floor(raw).astype(int)
+    for i in np.argsort(-(raw - np.floor(raw)), kind="stable")[:total - out.sum()]:
         out[i] += 1
+    out = np.clip(out, lo, hi)
+    while out.sum() != total:
+        grow = out.sum() < total
+        free = (out < hi) if grow else (out > lo)
+        if not free.any():
+            break
+        # the share furthest below (above) its weighted part moves by one person
+        gap = (raw - out) if grow else (out - raw)
+        i = int(np.argmax(np.where(free, gap, -np.inf)))
+        out[i] += 1 if grow else -1
     return [int(v) for v in out]
 
 
@@ -727,10 +743,3 @@ def scene_files(directory: str | os.PathLike) -> list[Path]:
     if not files:
         raise ConfigError(f"{d}: holds no scene files (*.yaml)")
     return files
-
-
-def template_summary(template: FlowTemplate) -> Mapping[str, Any]:
-    """A JSON-able digest of a template (for manifests and the CLI)."""
-    return {"site": template.site, "source": template.source, "sha256": template.sha256,
-            "people": list(template.people),
-            "elements": {e.name: e.kind for e in template.elements}}

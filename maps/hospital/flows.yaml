@@ -92,6 +92,11 @@ waiting_sets:
                 wait_s: 15}
   ward_7_beds: {positions: [[20.75, 31.4], [20.75, 33.2], [20.75, 35.0], [20.75, 36.8]],
                 wait_s: 15}
+  lobby_meeting:      # a party stops to talk in the south of the lobby
+    around: [9.2, 3.4]
+    count: 3
+    radius_m: 0.5
+    wait_s: 25
   day_tables:         # around the day room's four tables
     positions: [[5.0, 49.5], [5.0, 51.5], [4.0, 50.5], [6.0, 50.5], [8.0, 52.0], [8.0, 54.0],
                 [7.0, 53.0], [9.0, 53.0], [19.0, 52.0], [19.0, 54.0], [18.0, 53.0],
@@ -228,3 +233,9 @@ elements:
     via: [[13.0, 2.5], lobby_centre, lobby_mouth_c, central_s, central_m, central_n,
           day_mouth_c, {wait: day_tables}, day_mouth_c, central_n, central_m, central_s,
           lobby_mouth_c, lobby_centre, [13.0, 0.8]]
+  lobby_meeting:      # parties of 2-3 come in, stop to talk, and leave
+    kind: errand
+    frequency: 0.5
+    people: [2, 6]
+    party_size: [2, 3]
+    via: [[13.0, 2.5], {wait: lobby_meeting}, [13.0, 0.8]]
