@@ -70,6 +70,8 @@ def test_scenes_are_distinct_valid_and_within_the_template(site, tmp_path):
         assert scene.n_agents == s.summary["people"]
         kinds = [e["kind"] for e in s.summary["elements"]]
         assert lo <= len(kinds) <= hi and "loop" in kinds
+        if len(kinds) >= 2:  # two-way traffic in every scene with more than one element
+            assert "corridor" in kinds
     meta = json.loads((tmp_path / FAMILY_FILE).read_text())
     assert meta["count"] == 10 and meta["seed"] == 3 and meta["site"] == site
     assert [m["sha256"] for m in meta["scenes"]] == [s.sha256 for s in scenes]

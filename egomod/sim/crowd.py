@@ -597,13 +597,14 @@ class _Runner:
         if g.party_size[1] > 1:
             size = int(rng.integers(g.party_size[0], g.party_size[1] + 1))
         poisson = g.arrival_rate_per_min is not None
+        turned = 0  # members of a Poisson party for whom the group is full
         if poisson:
             room = g.count - gs.present
-            self.n_balked += max(0, size - room)
-            size = min(size, room)
-            if size <= 0:
+            if room <= 0:
                 gs.pending.pop(0)
+                self.n_balked += size
                 return True
+            turned, size = max(0, size - room), min(size, room)
         else:
             size = min(size, len(gs.pending))
         offset = 0.0
@@ -634,9 +635,9 @@ class _Runner:
             gs.present += 1
             entered += 1
         if poisson:
-            if entered:
-                gs.pending.pop(0)  # members without room now are lost, as a balk
-                self.n_balked += size - entered
+            if entered:  # the arrival happened; members who found no spot now are lost
+                gs.pending.pop(0)
+                self.n_balked += turned + size - entered
         else:
             del gs.pending[:entered]
         return entered > 0

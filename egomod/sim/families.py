@@ -68,7 +68,7 @@ MAX_DENSITY = 0.7
 may ask for [1/m²]; denser crowds jam in the collision-free speed model."""
 
 PEOPLE_PER_ELEMENT = 10
-"""A scene of N people switches on at most ``N // 6`` elements (and at least the template's
+"""A scene of N people switches on at most ``N // 10`` elements (and at least the template's
 minimum): thin flows of one or two people per element look like nothing a building has."""
 
 _LINE_OF_SIGHT_CLEARANCE = 0.15  # [m]: a template leg must keep this far from walls
@@ -474,7 +474,8 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
     A scene of ``N`` people (uniform in the template's ``people``) switches on ``m`` elements,
     ``m`` uniform in ``elements_per_scene`` but at most ``N // PEOPLE_PER_ELEMENT`` (so that
     flows are not spread a person thin), drawn without replacement with odds in proportion to
-    their ``frequency``, at least one of them a loop (when the template has loops). Every
+    their ``frequency``, at least one of them a loop (when the template has loops) and, when
+    ``m >= 2``, one a two-way corridor (when it has corridors). Every
     directed element (loop, path) then occurs in at least two scenes when ``count >= 2``
     (added where a scene has room, else in place of an element that scene can spare), with as
     many forward as reverse occurrences (± 1, random order).
@@ -484,6 +485,7 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
     n_el = len(els)
     freq = np.array([e.frequency for e in els])
     loops = np.array([e.kind == "loop" for e in els])
+    corridors = np.array([e.kind == "corridor" for e in els])
     active = np.zeros((count, n_el), dtype=bool)
     people = rng.integers(template.people[0], template.people[1] + 1, size=count)
     lo, hi = template.elements_per_scene
@@ -493,6 +495,10 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
         if loops.any():
             first = int(rng.choice(np.flatnonzero(loops), p=freq[loops] / freq[loops].sum()))
             active[k, first] = True
+        if m >= 2 and corridors.any():  # and two-way traffic: real corridors carry both ways
+            second = int(rng.choice(np.flatnonzero(corridors),
+                                    p=freq[corridors] / freq[corridors].sum()))
+            active[k, second] = True
         room = np.array([e.people[1] for e in els])
         # m elements, and more (up to the range's maximum) while they cannot hold N people
         while active[k].sum() < m or (room[active[k]].sum() < people[k]

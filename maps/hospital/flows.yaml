@@ -1,8 +1,8 @@
 # Flow template of the hospital: its circulation structure, from which `egomod scenes generate`
 # draws scene families (egomod/sim/families.py; schema in docs/simulation.md).
 #
-# Every scene switches 2-4 of the elements below on (at least one loop; odds in proportion to
-# `frequency`), walks each loop and path in a random sense (balanced over a family), and splits
+# Every scene switches 2-3 of the elements below on (a loop and a two-way corridor among them;
+# odds in proportion to `frequency`), walks each loop and path in a random sense (balanced over a family), and splits
 # a random number of people (6-30) among them. Metres, world frame (x east, y north); geometry in
 # site.yaml:
 #
@@ -110,7 +110,7 @@ chat_spots:           # where 2-3 people may stand and talk, clear of the main s
   day_room: {at: [13.0, 52.5], radius_m: 0.45}
 standing_probability: 0.25
 
-elements_per_scene: [1, 3]
+elements_per_scene: [2, 3]
 elements:
   # ---- loops: a sense per scene (every scene has at least one); a head count walks them
   # round, 15-40 % of it the other way (counter_share, the default)
