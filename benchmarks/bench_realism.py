@@ -2,8 +2,10 @@
 
 For every hand-made scene of the office and the hospital, for a generated family of each site
 and for the ETH/UCY recordings in ``data/ethucy``, prints the *zero-entropy share* and the
-*perpendicular support* of the long-run MoD (definitions: :mod:`egomod.sim.realism`), a table
-per source and the medians, and appends them to ``benchmarks/RESULTS.md``.
+*perpendicular support* of the long-run MoD (definitions: :mod:`egomod.sim.realism`): every
+scene, and the medians per source. Appends the medians (and each family's quartile scenes) to
+``benchmarks/RESULTS.md`` and writes every scene's row to
+``benchmarks/results/realism/scenes.csv``.
 
 A simulated scene is run as the dataset runs it (same warm-up, same clip schedule), and its
 long-run MoD is the sum of its clips' future histograms for the 20 s horizon: the hand-made
@@ -35,6 +37,7 @@ from results import append_results, markdown_table  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 ETHUCY = REPO / "data" / "ethucy"
+CSV = Path(__file__).resolve().parent / "results" / "realism" / "scenes.csv"
 HORIZON_S = 20.0
 
 
@@ -106,7 +109,7 @@ def main() -> int:
     results["ETH/UCY (whole recordings)"] = ethucy_measures()
     wall = time.perf_counter() - t0
 
-    summary, sections = [], []
+    summary, sections, full, csv_rows = [], [], [], []
     for source, rows in results.items():
         ze = [r["zero_entropy_share"] for _, r in rows]
         ps = [r["perpendicular_support"] for _, r in rows]
@@ -117,27 +120,41 @@ def main() -> int:
                    f"{r['perpendicular_support']:.2f}", r.get("people", "—"),
                    f"{r['stalled']:.3f}" if "stalled" in r else "—")
                   for name, r in rows]
+        header = ["scene", "motion cells", "zero-entropy share", "perpendicular support",
+                  "people", "stalled share"]
+        full.append(f"**{source}**\n\n" + markdown_table(header, detail))
+        csv_rows += [(source, *d) for d in detail]
         if len(detail) > 30:  # a family: its quartiles, not 200 lines
             order = np.argsort([float(d[2]) for d in detail])
             detail = [detail[i] for i in order[[0, len(order) // 4, len(order) // 2,
                                                 3 * len(order) // 4, len(order) - 1]]]
             source += " (min, quartiles, max of zero-entropy share)"
-        sections.append(f"**{source}**\n\n" + markdown_table(
-            ["scene", "motion cells", "zero-entropy share", "perpendicular support", "people",
-             "stalled share"], detail))
+        sections.append(f"**{source}**\n\n" + markdown_table(header, detail))
     fam = next(v for k, v in results.items() if k.startswith("hospital, family"))
     ze_h = statistics.median(r["zero_entropy_share"] for _, r in fam)
     ps_h = statistics.median(r["perpendicular_support"] for _, r in fam)
     verdict = (f"Target over the hospital family: median zero-entropy share {ze_h:.2f} (≤ 0.30: "
                f"{'met' if ze_h <= 0.30 else 'MISSED'}), median perpendicular support "
                f"{ps_h:.2f} (≥ 0.50: {'met' if ps_h >= 0.50 else 'MISSED'}).")
-    body = (markdown_table(["source", "scenes", "zero-entropy share (median)", "range",
+    head = (markdown_table(["source", "scenes", "zero-entropy share (median)", "range",
                             "perpendicular support (median)", "range"], summary)
             + f"\n\n{verdict} Motion cells ≥ 10 detections, 0.3 m cells, 20 s horizon; "
-            f"{wall:.0f} s on {args.workers} workers.\n\n" + "\n\n".join(sections))
-    print(body)
+            f"{wall:.0f} s on {args.workers} workers.")
+    print("\n\n".join(full) + "\n\n" + head)
     if not args.no_append:
-        append_results("Crowd realism vs ETH/UCY (bench_realism.py)", body)
+        import csv
+
+        from egomod.io import atomic_write
+
+        CSV.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(CSV, "w") as fh:
+            w = csv.writer(fh)
+            w.writerow(["source", "scene", "motion_cells", "zero_entropy_share",
+                        "perpendicular_support", "people", "stalled_share"])
+            w.writerows(csv_rows)
+        append_results("Crowd realism vs ETH/UCY (bench_realism.py)",
+                       head + "\n\nEvery scene: `benchmarks/results/realism/scenes.csv`.\n\n"
+                       + "\n\n".join(sections))
     return 0
 
 
