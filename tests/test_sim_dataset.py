@@ -88,6 +88,10 @@ def test_dataset_round_trip(tiny_dataset):
     assert sh["frames"].shape == (3, 8, 16, 16, 3) and sh["frames"].dtype == np.uint8
     assert sh["poses"].shape == (3, 7)
     np.testing.assert_allclose(np.linalg.norm(sh["poses"][:, 3:], axis=1), 1.0, atol=1e-6)
+    # the pose at every frame, the last one the clip's end pose; the robot moves during a clip
+    assert sh["frame_poses"].shape == (3, 8, 7)
+    assert np.array_equal(sh["frame_poses"][:, -1], sh["poses"])
+    assert (np.hypot(*(sh["frame_poses"][:, -1, :2] - sh["frame_poses"][:, 0, :2]).T) > 0.5).all()
     assert sh["hist_3"].shape == (3, *grid.shape, 8)
     assert sh["fov"].shape == (3, *grid.shape) and sh["fov"].any()
     # the 5 s window holds the 3 s window: every count is at least as large

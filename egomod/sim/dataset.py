@@ -5,7 +5,9 @@ One **sample** (paper §III-C, §V-C) is
 * ``frames``: ``F = 8`` RGB frames ``(F, H, W, 3)`` uint8 over the clip interval ``n``
   (default 2 s), frame ``k`` at ``t0 + n·(k + 1)/F``, so the last frame is at the clip's end
   ``t_end = t0 + n``;
-* ``pose``: the robot pose at ``t_end``, the paper's 7-vector ``(x, y, z, qx, qy, qz, qw)``;
+* ``pose``: the robot pose at ``t_end``, the paper's 7-vector ``(x, y, z, qx, qy, qz, qw)``,
+  and ``frame_poses``: the pose at every frame (what a localised robot knows; encoders that
+  undo the robot's own motion need it);
 * ``hist_<T>``: the target MoD histograms ``(rows, cols, B)`` for every horizon ``T``
   (default 10 s and 20 s), accumulated from the privileged detections with
   ``t_end < t ≤ t_end + T`` (``n ≪ T``: the network forecasts, it does not copy);
@@ -362,6 +364,7 @@ def generate_scene(
     k_clips = config.clips_per_scene
     frames = np.zeros((k_clips, nf, camera.height_px, camera.width_px, 3), dtype=np.uint8)
     poses = np.zeros((k_clips, 7), dtype=np.float32)
+    frame_poses = np.zeros((k_clips, nf, 7), dtype=np.float32)
     t_end = np.zeros(k_clips)
     route_idx = np.zeros(k_clips, dtype=np.int16)
     hists = {h: np.zeros((k_clips, *grid.shape, config.bins), dtype=np.uint16)
@@ -387,6 +390,7 @@ def generate_scene(
             ids, xy = positions_at(data, traj.record_dt, float(t_frames[f]))
             frames[k, f] = renderer.render(clip_poses[f], xy, ids)
         poses[k] = clip_poses[-1]
+        frame_poses[k] = clip_poses
         t_end[k] = t_frames[-1]
         route_idx[k] = r
         fov[k] = fov_mask(grid, clip_poses[-1], camera, segments)
@@ -415,6 +419,7 @@ def generate_scene(
     out = {
         "frames": frames,
         "poses": poses,
+        "frame_poses": frame_poses,
         "t_end": t_end,
         "route": route_idx,
         "fov": fov,
