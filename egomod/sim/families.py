@@ -300,13 +300,8 @@ def _parse_element(r: FieldReader, name: str, e: Any, passages, stations, clear,
 
     f = f"elements.{name}"
     e = r.mapping(e, f, allowed=_ELEMENT_KEYS, required=("kind", "via"))
-    kind = e["kind"]
-    if kind not in ELEMENT_KINDS:
-        raise r.error(f"{f}.kind", f"unknown element kind {kind!r}; expected one of "
-                                   f"{', '.join(ELEMENT_KINDS)}")
-    raw = e["via"]
-    if not isinstance(raw, list) or len(raw) < 2:
-        raise r.error(f"{f}.via", f"must be a list of at least 2 steps, got {raw!r}")
+    kind = r.choice(e["kind"], f"{f}.kind", ELEMENT_KINDS, what="element kind")
+    raw = r.steps(e["via"], f"{f}.via")
     via, centres, widths, stops = [], [], [], []  # stops: (k, first position, size)
     for k, s in enumerate(raw):
         sf = f"{f}.via[{k}]"

@@ -792,13 +792,8 @@ def _parse_speed(r: FieldReader, s: Any, f: str) -> Speed:
 
 def _parse_journey(r: FieldReader, j: Any, f: str, queues, waiting_sets) -> Journey:
     j = r.mapping(j, f, allowed=("kind", "steps"), required=("kind", "steps"))
-    kind = j["kind"]
-    if kind not in JOURNEY_KINDS:
-        raise r.error(f"{f}.kind", f"unknown journey kind {kind!r}; expected one of "
-                                   f"{', '.join(JOURNEY_KINDS)}")
-    raw = j["steps"]
-    if not isinstance(raw, list) or len(raw) < 2:
-        raise r.error(f"{f}.steps", f"must be a list of at least 2 steps, got {raw!r}")
+    kind = r.choice(j["kind"], f"{f}.kind", JOURNEY_KINDS, what="journey kind")
+    raw = r.steps(j["steps"], f"{f}.steps")
     qnames = {q.name for q in queues}
     wnames = {w.name for w in waiting_sets}
     steps: list[Step] = []

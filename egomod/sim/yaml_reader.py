@@ -58,6 +58,19 @@ class FieldReader:
                 raise self.error(f, f"names must be non-empty strings, got {k!r}")
         return value
 
+    def choice(self, value, f: str, choices, *, what: str) -> str:
+        """``value`` checked to be one of ``choices`` (``what`` names it in the error)."""
+        if value not in choices:
+            raise self.error(f, f"unknown {what} {value!r}; expected one of "
+                                f"{', '.join(choices)}")
+        return value
+
+    def steps(self, value, f: str, *, minimum: int = 2) -> list:
+        """A list of at least ``minimum`` items (journey steps, a route's ``via``)."""
+        if not isinstance(value, list) or len(value) < minimum:
+            raise self.error(f, f"must be a list of at least {minimum} steps, got {value!r}")
+        return value
+
     def number(self, value, f: str, *, minimum: float | None = None,
                exclusive: bool = False, maximum: float | None = None) -> float:
         """A finite number, optionally bounded below (``exclusive``: strictly) and above."""
