@@ -470,7 +470,8 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
     ``m`` uniform in ``elements_per_scene`` but at most ``N // PEOPLE_PER_ELEMENT`` (so that
     flows are not spread a person thin), drawn without replacement with odds in proportion to
     their ``frequency``, at least one of them a loop (when the template has loops) and, when
-    ``m >= 2``, one a two-way corridor (when it has corridors). Every
+    ``m >= 2``, one a two-way corridor (when it has corridors); the step that follows may add
+    an element to a scene (see :func:`_add_occurrence`). Every
     directed element (loop, path) then occurs in at least two scenes when ``count >= 2``
     (added where a scene has room, else in place of an element that scene can spare), with as
     many forward as reverse occurrences (± 1, random order).
@@ -505,7 +506,7 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
     need = min(2, count)
     for j in np.flatnonzero(directed):
         while active[:, j].sum() < need:
-            _add_occurrence(active, j, hi, loops, directed, need, rng)
+            _add_occurrence(active, j, hi, loops, corridors, directed, need, rng)
     for j in np.flatnonzero(directed):
         where = np.flatnonzero(active[:, j])
         signs = np.array([1, -1] * (len(where) // 2 + 1), dtype=np.int8)[:len(where)]
@@ -513,24 +514,29 @@ def _family_plan(template: FlowTemplate, count: int, seed: int):
     return active, senses, people
 
 
-def _add_occurrence(active, j: int, hi: int, loops, directed, need: int, rng) -> None:
-    """Switch element ``j`` on in one more scene: one with room for another element if any;
-    else one where it can take the place of an element that is not needed there (not a
-    directed element at its minimum count, not the scene's only loop)."""
+def _add_occurrence(active, j: int, hi: int, loops, corridors, directed, need: int,
+                    rng) -> None:
+    """Switch element ``j`` on in one more scene, in this order of preference: a scene with
+    room for another element that already has two-way traffic; a scene where ``j`` can take
+    the place of an element it does not need (not a directed element at its minimum count,
+    not its only loop or only corridor); any scene with room; any scene."""
     free = np.flatnonzero(~active[:, j])
-    room = free[active[free].sum(axis=1) < hi]
-    if len(room):
-        active[int(rng.choice(room)), j] = True
+    with_room = free[active[free].sum(axis=1) < hi]
+    two_way = with_room[active[with_room][:, corridors].any(axis=1)] if corridors.any() \
+        else with_room
+    if len(two_way):
+        active[int(rng.choice(two_way)), j] = True
         return
     for k in rng.permutation(free):
         spare = [i for i in np.flatnonzero(active[k])
                  if not (directed[i] and active[:, i].sum() <= need)
-                 and not (loops[i] and not loops[j] and active[k, loops].sum() == 1)]
+                 and not (loops[i] and not loops[j] and active[k, loops].sum() == 1)
+                 and not (corridors[i] and active[k, corridors].sum() == 1)]
         if spare:
             active[k, int(rng.choice(spare))] = False
             active[k, j] = True
             return
-    active[int(rng.choice(free)), j] = True  # a family too small for the limit: exceed it
+    active[int(rng.choice(with_room if len(with_room) else free)), j] = True
 
 
 def _draw_scene(template: FlowTemplate, k: int, seed: int, attempt: int, active, senses,
