@@ -588,8 +588,13 @@ def generate(
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futs = {pool.submit(_timed_scene, config, k, s, paths[s]): s for k, s in todo}
             for fut in as_completed(futs):
+                # pop: a finished future holds its shard's arrays (~40 MB for a hospital
+                # scene) for as long as it is referenced; 200 scenes would pile up 8 GB
+                name = futs.pop(fut)
                 arrays, seconds = fut.result()
-                land(futs[fut], arrays, seconds)
+                del fut
+                land(name, arrays, seconds)
+                del arrays
                 if bar is not None:
                     bar.update()
     else:
@@ -647,14 +652,17 @@ def _write_family_scenes(config: DatasetConfig, site, folder: Path) -> None:
 def _finalise(out: Path, manifest: dict, config: DatasetConfig) -> None:
     """Split statistics, the held-out scene and the normalisation constants."""
     h0 = config.horizons_s[0]
-    flows, stats = {}, {}
-    for name in manifest["scenes"]:
+
+    def flow(name: str, h: float) -> np.ndarray:  # one scene at a time: memory stays flat
         with np.load(out / manifest["shards"][name]["file"]) as z:
-            flows[name] = z[config.horizon_key(h0)].sum(axis=-1).astype(np.float64)
-    scale = max(float(np.percentile(np.concatenate([f[f > 0] for f in flows.values()]), 99))
-                if any(np.any(f > 0) for f in flows.values()) else 1.0, 1.0)
-    for name, f in flows.items():
-        stats[name] = split_statistics(np.clip(f / scale, 0, 1))
+            return z[config.horizon_key(h)].sum(axis=-1).astype(np.float64)
+
+    nonzero = [f[f > 0] for f in (flow(name, h0) for name in manifest["scenes"])]
+    scale = max(float(np.percentile(np.concatenate(nonzero), 99))
+                if any(v.size for v in nonzero) else 1.0, 1.0)
+    del nonzero
+    stats = {name: split_statistics(np.clip(flow(name, h0) / scale, 0, 1))
+             for name in manifest["scenes"]}
     splits = split_scenes(list(stats), stats, test=config.test_scenes, val=config.val_scenes,
                           seed=config.seed)
     test = choose_test_scene(stats) if splits["test"] else None
@@ -662,11 +670,8 @@ def _finalise(out: Path, manifest: dict, config: DatasetConfig) -> None:
     norm = {"entropy_scale": math.log(config.bins), "flow_scale": {}}
     for h in config.horizons_s:
         vals = []
-        for name in manifest["scenes"]:
-            if name not in splits["train"]:
-                continue
-            with np.load(out / manifest["shards"][name]["file"]) as z:
-                f = z[config.horizon_key(h)].sum(axis=-1)
+        for name in splits["train"]:
+            f = flow(name, h)
             vals.append(f[f > 0])
         v = np.concatenate(vals) if vals else np.zeros(0)
         norm["flow_scale"][f"{h:g}"] = float(max(np.percentile(v, 99), 1.0)) if v.size else 1.0
