@@ -215,6 +215,11 @@ def test_a_family_dataset_records_each_scene_file_and_splits_by_scene(tmp_path):
     landed = []
     generate(DatasetConfig(**FAMILY), out, progress=False, on_shard=landed.append)
     assert landed == []
+    # and made in another folder, the dataset is byte for byte the same
+    generate(DatasetConfig(**FAMILY), tmp_path / "elsewhere" / "fam", progress=False)
+    other = json.loads((tmp_path / "elsewhere" / "fam" / MANIFEST).read_text())
+    assert {k: v["sha256"] for k, v in other["shards"].items()} == \
+           {k: v["sha256"] for k, v in ds.manifest["shards"].items()}
 
 
 def test_a_changed_scene_file_refuses_to_resume(tmp_path):

@@ -35,6 +35,7 @@ near-copies of training samples.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -344,6 +345,9 @@ def generate_scene(
     if scene_path is None:
         scene_path = site.directory / "scenes" / f"{scene_name}.yaml"
     scene = load_scene(scene_path, places=site.places, geometry=geometry)
+    # The shard records the scene by file name (its text and SHA-256 are in the manifest):
+    # the same dataset made in another folder, or on another machine, is byte-identical.
+    scene = dataclasses.replace(scene, source=Path(scene_path).name)
     routes = list(load_routes(site.directory / "routes.yaml", geometry=geometry).values())
     camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
                                      **config.camera})
