@@ -14,6 +14,9 @@ encoder:
   tokens in row-major order of the image, row 0 at its top);
 * :mod:`~egomod.encoders.vjepa2` (``"vjepa2"``): the paper's V-JEPA 2 backbone through
   ``transformers``, from a *local* checkpoint directory only (nothing is ever downloaded);
+* :mod:`~egomod.encoders.detections` (``"detections"``): the robot's own person detections
+  during the clip, pooled onto a world token grid over the site
+  (:mod:`~egomod.encoders.world`);
 * :mod:`~egomod.encoders.cache`: :func:`encode_dataset` computes the tokens of every clip of
   a dataset once, under ``<dataset>/features/<cache_key>/``; :func:`load_features` reads them;
 * :func:`make_encoder` / :func:`encoder_from_config` (here): build an encoder from its name and
@@ -36,6 +39,7 @@ from egomod.encoders.cache import (
     features_dir,
     load_features,
 )
+from egomod.encoders.detections import DETECTIONS_CHANNELS, DetectionsConfig, DetectionsEncoder
 from egomod.encoders.flowstats import FLOWSTATS_CHANNELS, FlowStatsConfig, FlowStatsEncoder
 from egomod.encoders.vjepa2 import VJEPA2Encoder, VJEPA2EncoderConfig, tokens_to_grid
 from egomod.errors import ConfigError
@@ -48,6 +52,9 @@ __all__ = [
     "VJEPA2EncoderConfig",
     "VJEPA2Encoder",
     "tokens_to_grid",
+    "DetectionsConfig",
+    "DetectionsEncoder",
+    "DETECTIONS_CHANNELS",
     "ENCODERS",
     "make_encoder",
     "encoder_from_config",
@@ -64,6 +71,7 @@ __all__ = [
 ENCODERS: dict[str, type[VideoEncoder]] = {
     FlowStatsEncoder.name: FlowStatsEncoder,
     VJEPA2Encoder.name: VJEPA2Encoder,
+    DetectionsEncoder.name: DetectionsEncoder,
 }
 """Encoder classes by name; each has ``from_config(config, *, device=None)``."""
 
@@ -74,7 +82,7 @@ def make_encoder(name: str, *, device: str | None = None, **config: Any) -> Vide
     Parameters
     ----------
     name : str
-        ``"flowstats"`` or ``"vjepa2"``.
+        A key of :data:`ENCODERS`: ``"flowstats"``, ``"vjepa2"``, ``"detections"``.
     device : str, optional
         Where a neural encoder runs (ignored by ``flowstats``); not part of the config.
     **config

@@ -61,6 +61,15 @@ class VideoEncoder(abc.ABC):
     """
 
     name: ClassVar[str] = ""
+    inputs: ClassVar[tuple[str, ...]] = ("frames",)
+    """The per-clip arrays the encoder reads (the names of a dataset shard's arrays):
+    ``frames`` (T, H, W, 3) uint8; world-frame encoders also ``frame_poses`` (T, 7) float
+    (the robot pose at each frame) and ``ego`` (n, 4) float (the robot's own person
+    detections during the clip, rows ``(t, x, y, α)`` in the world frame)."""
+    version: ClassVar[int | None] = None
+    """Bumped when an encoder's computation changes under the same config, so that
+    :func:`~egomod.encoders.cache.cache_key` (which hashes :meth:`identity`) no longer finds
+    features made by the old code. None: not part of the identity (flowstats, vjepa2)."""
     location_keys: ClassVar[tuple[str, ...]] = ()
     """Config keys that say *where* something is (a weights folder), not what it computes:
     left out of :func:`cache_key`, so moving a checkpoint does not invalidate a cache."""
@@ -84,8 +93,12 @@ class VideoEncoder(abc.ABC):
         return {"name": self.name, **self.config}
 
     def identity(self) -> dict[str, Any]:
-        """What :func:`cache_key` hashes: :meth:`to_dict` without :attr:`location_keys`."""
-        return {k: v for k, v in self.to_dict().items() if k not in self.location_keys}
+        """What :func:`cache_key` hashes: :meth:`to_dict` without :attr:`location_keys`, with
+        :attr:`version` when set."""
+        ident = {k: v for k, v in self.to_dict().items() if k not in self.location_keys}
+        if self.version is not None:
+            ident["version"] = self.version
+        return ident
 
     def encode(self, clip: np.ndarray) -> np.ndarray:
         """Tokens of one clip.
@@ -119,6 +132,23 @@ class VideoEncoder(abc.ABC):
         ndarray of float32, shape (B, N, D)
         """
         return self._run(self._validate(clips, batch=True))
+
+    def encode_inputs(self, batch: Mapping[str, Any]) -> np.ndarray:
+        """Tokens of a batch given as ``{input name: per-clip data}`` (see :attr:`inputs`).
+
+        ``batch["frames"]`` is ``(B, T, H, W, 3)`` uint8, ``batch["frame_poses"]`` ``(B, T,
+        7)``, ``batch["ego"]`` a list of ``B`` arrays ``(n_b, 4)``. A video encoder reads the
+        frames only (:meth:`encode_batch`); world-frame encoders override this.
+
+        Returns
+        -------
+        ndarray of float32, shape (B, N, D)
+        """
+        missing = [k for k in self.inputs if k not in batch]
+        if missing:
+            raise InvalidArgumentError(f"{self.name}: needs the inputs {list(self.inputs)}, "
+                                       f"missing {missing}")
+        return self.encode_batch(batch["frames"])
 
     def _run(self, clips: np.ndarray) -> np.ndarray:
         if len(clips) == 0:

@@ -183,8 +183,8 @@ def encode_dataset(dataset_path: str | os.PathLike, encoder: VideoEncoder, *,
     try:
         for scene in todo:
             t0 = time.perf_counter()
-            frames = ds.load_shard(scene, ["frames"])["frames"]  # (K, T, H, W, 3) uint8
-            k = len(frames)
+            arrays = _load_inputs(ds, scene, encoder.inputs)
+            k = len(arrays["frames"]) if "frames" in arrays else len(arrays["frame_poses"])
             if k != int(shards[scene]["samples"]):
                 raise DatasetError(f"{ds.path}: shard {scene!r} has {k} clips, the manifest "
                                    f"says {shards[scene]['samples']}")
@@ -192,7 +192,8 @@ def encode_dataset(dataset_path: str | os.PathLike, encoder: VideoEncoder, *,
             with atomic_write(path) as fh:
                 fh.write(_npy_header((k, n, d), FEATURE_DTYPE))
                 for i in range(0, k, batch_size):
-                    feats = encoder.encode_batch(frames[i:i + batch_size])  # (b, N, D)
+                    feats = encoder.encode_inputs(  # (b, N, D)
+                        {name: v[i:i + batch_size] for name, v in arrays.items()})
                     _check_storable(feats, encoder, scene, i)
                     fh.write(feats.astype(FEATURE_DTYPE).tobytes())
                     if bar is not None:
@@ -209,6 +210,23 @@ def encode_dataset(dataset_path: str | os.PathLike, encoder: VideoEncoder, *,
     finally:
         if bar is not None:
             bar.close()
+    return out
+
+
+def _load_inputs(ds, scene: str, inputs) -> dict:
+    """The shard arrays an encoder reads, per clip: ``ego`` as a list of ``(n_k, 4)`` arrays."""
+    keys = [k for k in inputs if k != "ego"] + (["ego", "ego_offsets"] if "ego" in inputs else [])
+    try:
+        sh = ds.load_shard(scene, keys)
+    except DatasetError as exc:
+        if "frame_poses" in keys:  # a dataset made before the shards held it
+            raise DatasetError(f"{exc}; the encoder needs {list(inputs)}: regenerate the "
+                               f"dataset with this version of egomod simulate") from exc
+        raise
+    out = {k: sh[k] for k in inputs if k != "ego"}
+    if "ego" in inputs:
+        off = sh["ego_offsets"]
+        out["ego"] = [sh["ego"][off[j]:off[j + 1]] for j in range(len(off) - 1)]
     return out
 
 

@@ -330,7 +330,6 @@ def generate_scene(
     """
     from egomod.maps import Site
     from egomod.sim.camera import CameraConfig
-    from egomod.sim.crowd import simulate
     from egomod.sim.detections import egocentric_detections, privileged_detections
     from egomod.sim.raycast import fov_mask
     from egomod.sim.render import Renderer, walls_and_solids
@@ -356,10 +355,7 @@ def generate_scene(
     renderer = Renderer(segments, groups, camera, solids=solids)
 
     n, nf = config.clip_duration_s, config.clip_frames
-    horizon = max(config.horizons_s)
-    duration = (config.clips_per_scene - 1) * config.clip_stride_s + n + horizon + 0.5
-    traj = simulate(scene, geometry, duration_s=duration, seed=config.seed + scene_index,
-                    warmup_s=config.warmup_s, progress=progress)
+    traj = scene_crowd(config, scene_index, scene, geometry, progress=progress)
     data = traj.data
     t_first = float(data[0, 0])
     detections = privileged_detections(data)  # (D, 4) t, x, y, α sorted by t; no ids used
@@ -435,6 +431,24 @@ def generate_scene(
     out["_grid"] = np.array(json.dumps(grid.to_dict()))
     out["_sim"] = np.array(json.dumps(traj.metadata))
     return out
+
+
+def scene_crowd(config: DatasetConfig, scene_index: int, scene, geometry, *,
+                progress: bool = False):
+    """The crowd of scene ``scene_index`` exactly as :func:`generate_scene` simulates it.
+
+    The same trajectories again (JuPedSim runs are bit-identical per seed), for analyses that
+    need what the shards do not keep, e.g. the true motion of the people a clip saw
+    (:mod:`egomod.probe`). Clip ``k`` ends at ``t_first + k·clip_stride_s + clip_duration_s``
+    with ``t_first`` the first record time.
+    """
+    from egomod.sim.crowd import simulate
+
+    horizon = max(config.horizons_s)
+    duration = ((config.clips_per_scene - 1) * config.clip_stride_s + config.clip_duration_s
+                + horizon + 0.5)
+    return simulate(scene, geometry, duration_s=duration, seed=config.seed + scene_index,
+                    warmup_s=config.warmup_s, progress=progress)
 
 
 def _interp_pose(t_frames: np.ndarray, poses: np.ndarray, t: float) -> tuple[float, float, float]:
