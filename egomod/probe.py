@@ -148,7 +148,7 @@ def probe(dataset, encoder, truth: dict[str, np.ndarray], *,
     if not all(parts.values()):
         raise InvalidArgumentError(f"the probe needs train, val and test scenes with truth, got "
                                    f"{ {k: len(v) for k, v in parts.items()} }")
-    encode_dataset(dataset.path, encoder, progress=False)
+    encode_dataset(dataset.path, encoder, progress=False, scenes=list(truth))
 
     def xy(scenes):
         x = np.concatenate([_features(load_features(dataset.path, encoder, s)) for s in scenes])

@@ -17,6 +17,9 @@ encoder:
 * :mod:`~egomod.encoders.detections` (``"detections"``): the robot's own person detections
   during the clip, pooled onto a world token grid over the site
   (:mod:`~egomod.encoders.world`);
+* :mod:`~egomod.encoders.egoflow` (``"egoflow"``): the frames with the robot's own motion
+  removed (the static world's flow from its poses and the map's depth), walkers lifted onto
+  the floor in the world frame, on the same world token grid;
 * :mod:`~egomod.encoders.cache`: :func:`encode_dataset` computes the tokens of every clip of
   a dataset once, under ``<dataset>/features/<cache_key>/``; :func:`load_features` reads them;
 * :func:`make_encoder` / :func:`encoder_from_config` (here): build an encoder from its name and
@@ -40,6 +43,7 @@ from egomod.encoders.cache import (
     load_features,
 )
 from egomod.encoders.detections import DETECTIONS_CHANNELS, DetectionsConfig, DetectionsEncoder
+from egomod.encoders.egoflow import EGOFLOW_CHANNELS, EgoFlowConfig, EgoFlowEncoder
 from egomod.encoders.flowstats import FLOWSTATS_CHANNELS, FlowStatsConfig, FlowStatsEncoder
 from egomod.encoders.vjepa2 import VJEPA2Encoder, VJEPA2EncoderConfig, tokens_to_grid
 from egomod.errors import ConfigError
@@ -55,6 +59,9 @@ __all__ = [
     "DetectionsConfig",
     "DetectionsEncoder",
     "DETECTIONS_CHANNELS",
+    "EgoFlowConfig",
+    "EgoFlowEncoder",
+    "EGOFLOW_CHANNELS",
     "ENCODERS",
     "make_encoder",
     "encoder_from_config",
@@ -72,6 +79,7 @@ ENCODERS: dict[str, type[VideoEncoder]] = {
     FlowStatsEncoder.name: FlowStatsEncoder,
     VJEPA2Encoder.name: VJEPA2Encoder,
     DetectionsEncoder.name: DetectionsEncoder,
+    EgoFlowEncoder.name: EgoFlowEncoder,
 }
 """Encoder classes by name; each has ``from_config(config, *, device=None)``."""
 
@@ -82,7 +90,8 @@ def make_encoder(name: str, *, device: str | None = None, **config: Any) -> Vide
     Parameters
     ----------
     name : str
-        A key of :data:`ENCODERS`: ``"flowstats"``, ``"vjepa2"``, ``"detections"``.
+        A key of :data:`ENCODERS`: ``"flowstats"``, ``"vjepa2"``, ``"detections"``,
+        ``"egoflow"``.
     device : str, optional
         Where a neural encoder runs (ignored by ``flowstats``); not part of the config.
     **config

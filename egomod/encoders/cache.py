@@ -108,7 +108,7 @@ def _npy_header(shape: tuple[int, ...], dtype: np.dtype) -> bytes:
 
 
 def encode_dataset(dataset_path: str | os.PathLike, encoder: VideoEncoder, *,
-                   batch_size: int = 16, progress: bool = True) -> Path:
+                   batch_size: int = 16, progress: bool = True, scenes=None) -> Path:
     """Compute ``encoder``'s tokens for every clip of a dataset, once; returns the cache folder.
 
     Layout: ``<dataset>/features/<cache_key>/`` with one ``<scene>.npy`` per scene, shape
@@ -132,6 +132,8 @@ def encode_dataset(dataset_path: str | os.PathLike, encoder: VideoEncoder, *,
         Clips per ``encode_batch`` call.
     progress
         Show a ``tqdm`` bar over clips.
+    scenes
+        Encode only these scenes (default: all of the dataset's).
 
     Raises
     ------
@@ -161,7 +163,8 @@ def encode_dataset(dataset_path: str | os.PathLike, encoder: VideoEncoder, *,
     meta = _read_meta(out) if out.is_dir() else None
     shards = ds.manifest["shards"]
     n, d = encoder.tokens, encoder.dim
-    todo = [s for s in ds.scenes if meta is None or not _scene_is_current(
+    wanted = ds.scenes if scenes is None else [s for s in ds.scenes if s in set(scenes)]
+    todo = [s for s in wanted if meta is None or not _scene_is_current(
         out, meta, s, shards[s]["sha256"], (int(shards[s]["samples"]), n, d))]
     if not todo:
         return out

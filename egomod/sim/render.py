@@ -608,6 +608,29 @@ class Renderer:
             For a bad pose (shape, non-unit quaternion), a camera outside floor..ceiling, or
             agents/ids of the wrong shape.
         """
+        img, _ = self._frame(pose, agents_xy, agent_ids)  # (3, H, W)
+        img += 0.5
+        np.minimum(img, 255.0, out=img)  # every term is >= 0; shading may exceed 1 a little
+        out = img.astype(np.uint8)
+        return np.ascontiguousarray(out.transpose(1, 2, 0))
+
+    def depth(self, pose) -> np.ndarray:
+        """The static scene's depth at ``pose``: what a depth camera would see with nobody there.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(H, W)`` float32: per pixel the *horizontal* distance [m] along its ray to the
+            first wall, furniture, floor or ceiling point (the renderer's depth buffer); inf
+            where nothing is within ``camera.max_range_m``.
+        """
+        _, depth = self._frame(pose, None, None)
+        out = depth.astype(np.float32)
+        out[~(out <= self.camera.max_range_m)] = np.inf
+        return out
+
+    def _frame(self, pose, agents_xy, agent_ids) -> tuple[np.ndarray, np.ndarray]:
+        """Checked inputs → ``(img (3, H, W) float32, depth (H, W))`` of one frame."""
         p = _check_pose(pose)
         if p.shape != (7,):
             raise InvalidArgumentError(f"pose must be (7,), got shape {p.shape}")
@@ -621,13 +644,9 @@ class Renderer:
             )
         # inf/NaN arise by design (rays that hit nothing); one errstate for the whole frame
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            img = self._render(float(p[0]), float(p[1]), cam_h, yaw, xy, ids)  # (3, H, W)
-        img += 0.5
-        np.minimum(img, 255.0, out=img)  # every term is >= 0; shading may exceed 1 a little
-        out = img.astype(np.uint8)
-        return np.ascontiguousarray(out.transpose(1, 2, 0))
+            return self._render(float(p[0]), float(p[1]), cam_h, yaw, xy, ids)
 
-    def _render(self, ox, oy, cam_h, yaw, xy, ids) -> np.ndarray:
+    def _render(self, ox, oy, cam_h, yaw, xy, ids) -> tuple[np.ndarray, np.ndarray]:
         st = self.style
         R = self.camera.max_range_m
         c, s = math.cos(yaw), math.sin(yaw)
@@ -683,7 +702,7 @@ class Renderer:
         img -= self._bg
         img *= 1.0 - fog
         img += self._bg
-        return img
+        return img, depth
 
     def _cast_walls(self, ox, oy, yaw, dx, dy) -> tuple[np.ndarray, np.ndarray]:
         """Per ray: distance to the wall hit (inf if none in range), shaded colour (3, K)."""

@@ -1,0 +1,332 @@
+"""``egoflow``: the frames with the robot's own motion removed, lifted into the world frame.
+
+Dense optical flow of an egocentric clip is dominated by the robot's own motion: walls and
+floor stream past, and a walker's few pixels move little differently (the first wave measured
+2.11 px/frame on pedestrians against 2.13 on the background). The robot knows its own motion —
+its pose at every frame, localised in a known map — so it knows how the *static* world moves
+in its images. This encoder
+
+1. predicts, for every pixel of frame ``f``, where the static world seen there was in frames
+   ``f ∓ 3``: the flow from the two camera poses and the pixel's static depth, ray-cast from
+   the site geometry the robot is localised in (:meth:`egomod.sim.render.Renderer.depth`; on
+   a real robot the same map and localisation, or a depth image), and warps those frames
+   into frame ``f`` with it;
+2. marks the pixels that differ from *both* warped frames: what moved by itself (the
+   intersection drops the ghosts of where a walker was, and 0.75 s is long enough for a
+   walker to leave its own outline);
+3. back-projects the lowest pixel of every blob of such pixels onto the floor plane: a
+   walker's floor point in the world frame, per inner frame;
+4. matches floor points between consecutive frames by nearest neighbour (the paper's trivial
+   association): a world position, heading and speed per match (*flow detections*);
+5. pools them onto the world token grid of :mod:`egomod.encoders.world`.
+
+No simulator internals: the input is the frames, the robot's poses and the site map. What it
+cannot see: a walker moving with the camera (walking away from a robot that follows it at
+about its speed) barely changes the image, as it would barely change for any flow method.
+
+Channels (``D = 16``), per token:
+
+=======  ==================================================================================
+0 – 7    ``log1p`` of the flow detections whose world heading falls in bin ``b`` (centred on
+         b·45°, counter-clockwise from +x), b = 0 … 7
+8        ``log1p`` of all flow detections in the token
+9, 10    their mean ``cos α``, ``sin α``
+11, 12   ``Σ cos α``, ``Σ sin α``
+13       their mean speed [m/s]
+14, 15   :data:`~egomod.encoders.world.CONTEXT_CHANNELS`: seen, robot
+=======  ==================================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from egomod.encoders.base import VideoEncoder, _config_from_mapping
+from egomod.encoders.world import CONTEXT_CHANNELS, WorldTokens
+from egomod.errors import ConfigError, InvalidArgumentError
+
+BINS = 8
+
+EGOFLOW_CHANNELS: tuple[tuple[str, str], ...] = (
+    *((f"bin_{b}", f"log1p(flow detections heading in bin {b}, centred on {45 * b} deg)")
+      for b in range(BINS)),
+    ("count", "log1p(all flow detections in the token)"),
+    ("cos", "mean cos(alpha) of the token's flow detections"),
+    ("sin", "mean sin(alpha) of the token's flow detections"),
+    ("sum_cos", "sum of cos(alpha) over the token's flow detections"),
+    ("sum_sin", "sum of sin(alpha) over the token's flow detections"),
+    ("speed", "mean speed of the token's flow detections [m/s]"),
+    *CONTEXT_CHANNELS,
+)
+"""``(name, meaning)`` of the 16 channels, in order."""
+
+
+@dataclass(frozen=True)
+class EgoFlowConfig:
+    """Configuration of :class:`EgoFlowEncoder`.
+
+    Attributes
+    ----------
+    site : str
+        The site the robot is localised in (name or folder): map, walls, furniture, camera.
+    camera : dict
+        Overrides of the site's camera (as the dataset's ``camera``): the clip's frames must
+        have been taken with this camera.
+    grid : int
+        World tokens per side ``g``.
+    frames : int
+        Frames per clip ``T``.
+    clip_duration_s : float
+        The clip interval ``n`` [s]: frame ``k`` is ``n/T`` after frame ``k − 1``.
+    residual_grey : float
+        A pixel moved by itself when it differs by more than this [0..255] from both frames
+        next to it, warped by the static world's flow.
+    reference_gap : int
+        Frames between a frame and the two it is compared with.
+    min_blob_px : int
+        Smallest blob of such pixels that counts as a walker [px].
+    min_speed, max_speed : float
+        Flow detections outside this speed range [m/s] are dropped (noise; mismatches).
+    """
+
+    site: str = "hospital"
+    camera: dict = field(default_factory=dict)
+    grid: int = 16
+    frames: int = 8
+    clip_duration_s: float = 2.0
+    residual_grey: float = 30.0
+    reference_gap: int = 3
+    min_blob_px: int = 6
+    min_speed: float = 0.25
+    max_speed: float = 3.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "camera", dict(self.camera))
+        for key in ("grid", "frames", "min_blob_px", "reference_gap"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"egoflow config: {key} must be a positive integer, got {v!r}")
+        for key in ("clip_duration_s", "residual_grey", "max_speed"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
+        if not (0 <= self.min_speed < self.max_speed):
+            raise ConfigError(f"egoflow config: need 0 <= min_speed < max_speed, got "
+                              f"{self.min_speed}, {self.max_speed}")
+        if self.frames < 4:
+            raise ConfigError("egoflow config: frames must be >= 4 (walkers are found in the "
+                              "inner frames and matched between two of them)")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class EgoFlowEncoder(VideoEncoder):
+    """World-frame tokens of what moved by itself in an egocentric clip (module doc)."""
+
+    name = "egoflow"
+    version = 1
+    inputs = ("frames", "frame_poses")
+
+    def __init__(self, config: EgoFlowConfig | None = None, **overrides: Any):
+        from egomod.maps import Site
+        from egomod.sim.camera import CameraConfig, pixel_rays
+        from egomod.sim.render import Renderer, walls_and_solids
+
+        cfg = config or EgoFlowConfig()
+        if overrides:
+            cfg = EgoFlowConfig(**{**cfg.to_dict(), **overrides})
+        self.cfg = cfg
+        self.frames = cfg.frames
+        self.grid = cfg.grid
+        self.dim = len(EGOFLOW_CHANNELS)
+        self.world = WorldTokens(cfg.site, cfg.grid)
+        site = Site.load(cfg.site)
+        self.camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
+                                              **cfg.camera})
+        segments, groups, solids = walls_and_solids(site.geometry)
+        self._renderer = Renderer(segments, groups, self.camera, solids=solids)
+        rays = pixel_rays(self.camera)  # (H, W, 3) base frame: x forward, y left, z up
+        self._rays = rays / np.hypot(rays[..., 0], rays[..., 1])[..., None]  # unit horizontal
+        h, w = self.camera.height_px, self.camera.width_px
+        self._uv = np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), axis=-1)
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any], *, device: str | None = None
+                    ) -> EgoFlowEncoder:
+        return cls(_config_from_mapping(EgoFlowConfig, config, "egoflow config"))
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return self.cfg.to_dict()
+
+    def _encode_batch(self, clips: np.ndarray) -> np.ndarray:
+        raise InvalidArgumentError(
+            "egoflow: needs the robot's pose at every frame as well as the frames; call "
+            "encode_inputs({'frames': ..., 'frame_poses': ...})")
+
+    def encode_inputs(self, batch: Mapping[str, Any]) -> np.ndarray:
+        missing = [k for k in self.inputs if k not in batch]
+        if missing:
+            raise InvalidArgumentError(f"egoflow: needs the inputs {list(self.inputs)}, "
+                                       f"missing {missing}")
+        clips = self._validate(batch["frames"], batch=True)
+        poses = np.asarray(batch["frame_poses"], dtype=np.float64)
+        if poses.shape != (len(clips), self.frames, 7):
+            raise InvalidArgumentError(f"egoflow: frame_poses must be ({len(clips)}, "
+                                       f"{self.frames}, 7), got {poses.shape}")
+        want = (self.camera.height_px, self.camera.width_px)
+        if clips.shape[2:4] != want:
+            raise InvalidArgumentError(
+                f"egoflow: frames are {clips.shape[2]} x {clips.shape[3]} px, the camera "
+                f"(site {self.cfg.site!r} + overrides {self.cfg.camera}) is {want[0]} x "
+                f"{want[1]}: give the dataset's camera in the encoder config")
+        return np.stack([self.tokens_of(c, p) for c, p in zip(clips, poses, strict=True)])
+
+    # ------------------------------------------------------------------ one clip
+    def moving_mask(self, clip: np.ndarray, frame_poses: np.ndarray, f: int) -> np.ndarray:
+        """``(H, W)`` bool: the pixels of frame ``f`` that moved by themselves.
+
+        Frames ``f ∓ reference_gap`` (clamped to the clip) are warped into frame ``f`` by the
+        flow the static world shows between the poses (:meth:`static_flow`); a pixel differs
+        from both predictions where something moved in the world. The intersection keeps the
+        walker at frame ``f`` and drops its ghosts (where it was in the other two frames); the
+        gap is long enough (0.75 s at 8 frames over 2 s) for a walker to have moved more than
+        its own width, so that its uniformly coloured body does not match itself.
+        """
+        import cv2
+
+        d = self._renderer.depth(frame_poses[f])
+        img = clip[f].astype(np.float32)
+        mask = np.ones(d.shape, dtype=bool)
+        gap = self.cfg.reference_gap
+        for g in (max(0, f - gap), min(len(clip) - 1, f + gap)):
+            st = self.static_flow(d, frame_poses[f], frame_poses[g])
+            mx = (self._uv[..., 0] + st[..., 0] - 0.5).astype(np.float32)
+            my = (self._uv[..., 1] + st[..., 1] - 0.5).astype(np.float32)
+            pred = cv2.remap(clip[g].astype(np.float32), mx, my, cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+            diff = np.abs(img - pred).max(axis=-1)
+            mask &= np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey
+        # thin lines along tile and wall edges (the static prediction's aliasing) go away
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN,
+                                np.ones((2, 2), np.uint8)).astype(bool)
+        return mask
+
+    def foot_points(self, clip: np.ndarray, frame_poses: np.ndarray, f: int) -> np.ndarray:
+        """World ``(x, y)`` [m] of the walkers in frame ``f``: the floor under each blob of
+        self-moving pixels (its lowest pixel, back-projected onto the floor), ``(n, 2)``."""
+        import cv2
+
+        mask = self.moving_mask(clip, frame_poses, f).astype(np.uint8)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        out = []
+        for k in range(1, n):
+            if stats[k, cv2.CC_STAT_AREA] < self.cfg.min_blob_px:
+                continue
+            bottom = stats[k, cv2.CC_STAT_TOP] + stats[k, cv2.CC_STAT_HEIGHT] - 1
+            if bottom >= clip.shape[1] - 1:
+                continue  # cut by the image border: its foot is not in view
+            cols = np.flatnonzero(labels[bottom] == k)
+            p = self._floor_point(float(np.median(cols)) + 0.5, float(bottom) + 1.0,
+                                  frame_poses[f])
+            if p is not None:
+                out.append(p)
+        return np.array(out, dtype=np.float64).reshape(-1, 2)
+
+    def flow_detections(self, clip: np.ndarray, frame_poses: np.ndarray) -> np.ndarray:
+        """World-frame detections from the clip's ego-motion-compensated frames: rows
+        ``(x, y, α, speed)``.
+
+        The walkers' floor points of every inner frame (:meth:`foot_points`), matched between
+        consecutive frames by nearest neighbour (one-to-one, 0.6 m gate: the paper's trivial
+        association), give one detection per match at the later point: heading α [rad] and
+        speed [m/s] of the displacement.
+        """
+        from egomod.sim.detections import associate_nearest
+
+        dt = self.cfg.clip_duration_s / self.frames
+        feet = [self.foot_points(clip, frame_poses, f) for f in range(1, len(clip) - 1)]
+        rows = []
+        for a, b in zip(feet, feet[1:], strict=False):
+            ia, ib = associate_nearest(a, b, max_distance=self.cfg.max_speed * dt)
+            for i, j in zip(ia, ib, strict=True):
+                v = (b[j] - a[i]) / dt
+                speed = float(np.hypot(v[0], v[1]))
+                if self.cfg.min_speed <= speed <= self.cfg.max_speed:
+                    rows.append((b[j, 0], b[j, 1], math.atan2(v[1], v[0]), speed))
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
+
+    def tokens_of(self, clip: np.ndarray, frame_poses: np.ndarray) -> np.ndarray:
+        """The ``(N, 16)`` tokens of one clip ``(T, H, W, 3)`` with its ``(T, 7)`` poses."""
+        det = self.flow_detections(clip, frame_poses)
+        n = self.tokens
+        out = np.zeros((n, self.dim), dtype=np.float32)
+        tok = self.world.token_of(det[:, 0], det[:, 1]) if len(det) else np.zeros(0, np.int64)
+        keep = tok >= 0
+        tok, alpha, speed = tok[keep], det[keep, 2], det[keep, 3]
+        if len(tok):
+            b = np.floor(np.mod(alpha + math.pi / BINS, 2 * math.pi) / (2 * math.pi / BINS))
+            b = np.minimum(b.astype(np.int64), BINS - 1)
+            hist = np.bincount(tok * BINS + b, minlength=n * BINS).reshape(n, BINS)
+            total = hist.sum(axis=1)
+            c = np.bincount(tok, np.cos(alpha), minlength=n)
+            s = np.bincount(tok, np.sin(alpha), minlength=n)
+            sp = np.bincount(tok, speed, minlength=n)
+            div = np.maximum(total, 1)
+            out[:, :BINS] = np.log1p(hist)
+            out[:, BINS] = np.log1p(total)
+            out[:, BINS + 1] = c / div
+            out[:, BINS + 2] = s / div
+            out[:, BINS + 3] = c
+            out[:, BINS + 4] = s
+            out[:, BINS + 5] = sp / div
+        out[:, BINS + 6:] = self.world.context(frame_poses)
+        return out
+
+    # ------------------------------------------------------------------ geometry
+    def static_flow(self, depth: np.ndarray, pose0: np.ndarray, pose1: np.ndarray
+                    ) -> np.ndarray:
+        """``(H, W, 2)`` flow [px] the static world shows from ``pose0`` to ``pose1`` (NaN
+        where the depth is unknown: nothing in range)."""
+        from egomod.sim.camera import camera_centre, project_points, yaw_from_pose
+
+        yaw = float(yaw_from_pose(pose0))
+        c, s = math.cos(yaw), math.sin(yaw)
+        r = self._rays  # base frame, horizontal part of unit length
+        world = np.stack([c * r[..., 0] - s * r[..., 1], s * r[..., 0] + c * r[..., 1],
+                          r[..., 2]], axis=-1)  # (H, W, 3), horizontal norm 1
+        pts = camera_centre(pose0, self.camera) + world * depth[..., None]  # (H, W, 3)
+        ok = np.isfinite(depth)
+        uv = np.full(depth.shape + (2,), np.nan)
+        if ok.any():
+            proj, z = project_points(pts[ok], pose1, self.camera)
+            proj[z <= 0.05] = np.nan
+            uv[ok] = proj
+        return uv - self._uv
+
+    def _floor_point(self, u: float, v: float, pose: np.ndarray) -> np.ndarray | None:
+        """World ``(x, y)`` [m] of the floor seen at continuous pixel ``(u, v)``, or None when
+        that ray does not go down to the floor within range."""
+        from egomod.sim.camera import camera_centre, yaw_from_pose
+
+        cam = self.camera
+        sx = (u - cam.cx) / cam.fx
+        ty = (v - cam.cy) / cam.fy
+        cp, sp = math.cos(cam.pitch_rad), math.sin(cam.pitch_rad)
+        fwd, left, up = cp - ty * sp, -sx, -sp - ty * cp  # base frame ray
+        if up >= -1e-6:
+            return None
+        centre = camera_centre(pose, cam)
+        t = -centre[2] / up  # the ray's parameter at the floor
+        if math.hypot(fwd, left) * t > cam.max_range_m:
+            return None
+        yaw = float(yaw_from_pose(pose))
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.array([centre[0] + t * (c * fwd - s * left),
+                         centre[1] + t * (s * fwd + c * left)])
