@@ -1,0 +1,173 @@
+"""World-frame encoders (detections, egoflow), the world token layout, and the probe."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from egomod.encoders import (
+    DETECTIONS_CHANNELS,
+    EGOFLOW_CHANNELS,
+    cache_key,
+    encode_dataset,
+    load_features,
+    make_encoder,
+)
+from egomod.encoders.world import WorldTokens
+from egomod.errors import InvalidArgumentError
+from egomod.probe import sign_accuracy
+from egomod.sim.camera import pose_from_xy_yaw
+
+CH = {name: i for i, (name, _) in enumerate(DETECTIONS_CHANNELS)}
+
+
+@pytest.fixture(scope="module")
+def office_tokens():
+    return WorldTokens("office", 16)
+
+
+def still_poses(x: float, y: float, yaw: float, frames: int = 8) -> np.ndarray:
+    return np.stack([pose_from_xy_yaw(x, y, yaw)] * frames)
+
+
+def test_world_tokens_tile_the_map_in_the_decoders_layout(office_tokens):
+    w = office_tokens
+    h, wd = w.grid.shape  # office: 32 x 49 cells
+    assert w.cell_token[0, 0] == 0 and w.cell_token[-1, -1] == 16 * 16 - 1
+    assert w.cell_token[0, -1] == 15 and w.cell_token[-1, 0] == 15 * 16  # row 0 = lowest y
+    # token (ti, tj) holds rows [floor(ti·H/g), floor((ti+1)·H/g)): monotone, no gaps
+    assert np.all(np.diff(w.cell_token // 16, axis=0) >= 0)
+    assert set(np.unique(w.cell_token).tolist()) == set(range(256))
+    x0, y0 = w.grid.origin
+    assert w.token_of(np.array([x0 - 1.0]), np.array([y0]))[0] == -1  # off the map
+
+
+def test_detections_tokens_by_hand(office_tokens):
+    enc = make_encoder("detections", site="office")
+    assert enc.dim == len(DETECTIONS_CHANNELS) == 16 and enc.tokens == 256
+    # Two people walking north (90°) at (7.0, 1.35), one walking east at the same spot.
+    ego = np.array([[0.5, 7.0, 1.35, math.pi / 2], [1.0, 7.05, 1.36, math.pi / 2 + 0.1],
+                    [1.5, 7.0, 1.3, 0.0]])
+    tok = enc.encode_inputs({"frame_poses": still_poses(7.0, 4.5, -math.pi / 2)[None],
+                             "ego": [ego]})[0]
+    n = int(office_tokens.token_of(np.array([7.0]), np.array([1.35]))[0])
+    t = tok[n]
+    assert t[CH["bin_2"]] == pytest.approx(math.log1p(2)) and t[CH["bin_0"]] == pytest.approx(
+        math.log1p(1))
+    assert t[CH["count"]] == pytest.approx(math.log1p(3))
+    assert t[CH["sum_cos"]] == pytest.approx(1 + math.cos(math.pi / 2 + 0.1), abs=1e-6)
+    assert t[CH["sum_sin"]] == pytest.approx(2 - (1 - math.sin(math.pi / 2 + 0.1)), abs=1e-6)
+    assert t[CH["cos"]] == pytest.approx(t[CH["sum_cos"]] / 3, abs=1e-6)
+    others = np.delete(np.arange(256), n)
+    assert np.all(tok[others, :CH["sum_sin"] + 1] == 0)  # no evidence anywhere else
+    # the robot stands in the room looking south at the door: its token is 'robot', the
+    # corridor beyond the partition is not seen, the room in front is
+    r = int(office_tokens.token_of(np.array([7.0]), np.array([4.5]))[0])
+    assert tok[r, CH["robot"]] == 1.0 and tok[:, CH["robot"]].sum() == pytest.approx(1.0)
+    ahead = int(office_tokens.token_of(np.array([7.0]), np.array([3.6]))[0])
+    behind = int(office_tokens.token_of(np.array([7.0]), np.array([8.0]))[0])
+    assert tok[ahead, CH["seen"]] > 0.5 and tok[behind, CH["seen"]] == 0.0
+
+
+def test_world_encoders_refuse_frames_alone_and_bad_inputs():
+    enc = make_encoder("detections", site="office")
+    with pytest.raises(InvalidArgumentError, match="reads the robot's poses"):
+        enc.encode(np.zeros((8, 16, 16, 3), np.uint8))
+    with pytest.raises(InvalidArgumentError, match="missing \\['ego'\\]"):
+        enc.encode_inputs({"frame_poses": np.zeros((1, 8, 7))})
+    with pytest.raises(InvalidArgumentError, match="frame_poses must be"):
+        enc.encode_inputs({"frame_poses": np.zeros((1, 5, 7)), "ego": [np.zeros((0, 4))]})
+    flow = make_encoder("egoflow", site="office")
+    with pytest.raises(InvalidArgumentError, match="needs the robot's pose at every frame"):
+        flow.encode(np.zeros((8, 128, 128, 3), np.uint8))
+    with pytest.raises(InvalidArgumentError, match="the camera .* is 128 x 128"):
+        flow.encode_inputs({"frames": np.zeros((1, 8, 32, 32, 3), np.uint8),
+                            "frame_poses": still_poses(7.0, 4.5, 0.0)[None]})
+
+
+def test_versions_enter_the_cache_key():
+    enc = make_encoder("detections", site="office")
+    key = cache_key(enc)
+    type(enc).version, old = 99, type(enc).version
+    try:
+        assert cache_key(enc) != key
+    finally:
+        type(enc).version = old
+    assert cache_key(make_encoder("detections", site="office")) == key
+
+
+def test_egoflow_finds_a_walker_crossing_in_front_of_a_still_robot():
+    """A walker crosses the room from west to east 3 m in front of a robot that looks north;
+    egoflow, from the frames and the robot's poses alone, puts it there, walking east."""
+    from egomod.maps import Site
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    enc = make_encoder("egoflow", site="office")
+    site = Site.load("office")
+    seg, groups, solids = walls_and_solids(site.geometry)
+    renderer = Renderer(seg, groups, enc.camera, solids=solids)
+    poses = still_poses(6.0, 3.6, math.pi / 2)
+    xs = 5.0 + 1.2 * 0.25 * np.arange(8)  # 1.2 m/s east, a frame every 0.25 s
+    clip = np.stack([renderer.render(p, np.array([[x, 6.6]]), np.array([3]))
+                     for p, x in zip(poses, xs, strict=True)])
+    det = enc.flow_detections(clip, poses)
+    assert len(det) >= 3
+    assert np.all(np.abs(det[:, 1] - 6.6) < 0.6)  # on the walker's line
+    assert np.all(np.cos(det[:, 2]) > 0.9)  # heading east
+    assert np.median(det[:, 3]) == pytest.approx(1.2, abs=0.35)
+    # with nobody there, nothing moves by itself
+    empty = np.stack([renderer.render(p) for p in poses])
+    assert len(enc.flow_detections(empty, poses)) == 0
+    tok = enc.tokens_of(clip, poses)
+    ch = {n: i for i, (n, _) in enumerate(EGOFLOW_CHANNELS)}
+    assert tok[:, ch["sum_cos"]].sum() > 2.0 and abs(tok[:, ch["sum_sin"]].sum()) < 1.0
+
+
+def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns():
+    from egomod.maps import Site
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    enc = make_encoder("egoflow", site="office")
+    site = Site.load("office")
+    seg, groups, solids = walls_and_solids(site.geometry)
+    renderer = Renderer(seg, groups, enc.camera, solids=solids)
+    t = 0.25 * np.arange(8)
+    poses = np.stack([pose_from_xy_yaw(3.0 + 0.8 * k, 4.0, 0.15 * k) for k in t])
+    walker = np.stack([np.full(8, 8.0), 3.8 + 1.1 * t], axis=1)  # north, clear of the table
+    clip = np.stack([renderer.render(p, w[None], np.array([5]))
+                     for p, w in zip(poses, walker, strict=True)])
+    det = enc.flow_detections(clip, poses)
+    assert len(det) >= 2
+    assert np.mean(np.sin(det[:, 2]) > 0.7) >= 0.75  # northwards, in the world frame
+
+
+def test_encode_dataset_with_world_encoders(tmp_path):
+    from egomod.sim.dataset import Dataset, DatasetConfig, generate
+
+    out = tmp_path / "ds"
+    generate(DatasetConfig(site="office", scenes=("office_base", "office_dense"),
+                           clips_per_scene=3, clip_stride_s=1.0, horizons_s=(3.0, 5.0),
+                           warmup_s=2.0), out, progress=False)
+    ds = Dataset(out)
+    enc = make_encoder("detections", site="office")
+    encode_dataset(out, enc, progress=False)
+    f = load_features(out, enc, "office_dense")
+    assert f.shape == (3, 256, 16)
+    sh = ds.load_shard("office_dense", ["ego", "ego_offsets", "frame_poses"])
+    off = sh["ego_offsets"]
+    for k in range(3):  # the cache holds what the encoder computes from the shard
+        direct = enc.tokens_of(sh["frame_poses"][k], sh["ego"][off[k]:off[k + 1]])
+        assert np.allclose(f[k], direct, atol=1e-2)  # float16 storage
+    flow = make_encoder("egoflow", site="office")
+    encode_dataset(out, flow, progress=False, scenes=["office_base"])
+    assert load_features(out, flow, "office_base").shape == (3, 256, 16)
+
+
+def test_sign_accuracy_by_hand():
+    truth = np.array([[0.0, 1.0], [0.0, -0.5], [0.2, 0.1], [np.nan, np.nan], [0.0, 0.4]])
+    pred = np.array([[0.0, 0.3], [0.0, 0.2], [0.0, -1.0], [0.0, 0.0], [0.0, -0.1]])
+    acc, n, majority = sign_accuracy(pred, truth, 1, 0.3)
+    assert n == 3 and acc == pytest.approx(1 / 3) and majority == pytest.approx(2 / 3)
+    assert sign_accuracy(pred, truth, 0, 0.3)[1] == 0
