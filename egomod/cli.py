@@ -155,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--config", type=Path, metavar="YAML",
                    help="a TrainConfig YAML; the options below override it")
     t.add_argument("--horizon", type=_positive_float, default=None, metavar="S")
-    t.add_argument("--preset", choices=["cpu", "paper"], default=None)
+    t.add_argument("--preset", choices=["cpu", "paper", "world"], default=None,
+                   help="cpu (flowstats tokens), paper (Table III), world (world-frame tokens on "
+                   "top of the Mean-MoD prior, with the motion gate)")
     t.add_argument("--encoder", default=None, help="frozen encoder name (default flowstats)")
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--batch-size", type=int, default=None)

@@ -57,6 +57,8 @@ class LossConfig:
         Weight λ_grad of the gradient (structural) term, >= 0 (paper: 1.0).
     flow_weight, entropy_weight, direction_weight : float
         Weights of the three heads' losses in the total, >= 0 (the paper sums them: 1.0).
+    motion_weight : float
+        Weight of the motion head's cross-entropy (gated models only, not in the paper).
     """
 
     w_valid: float = 5.0
@@ -66,6 +68,7 @@ class LossConfig:
     flow_weight: float = 1.0
     entropy_weight: float = 1.0
     direction_weight: float = 1.0
+    motion_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -165,7 +168,8 @@ def weighted_huber(
     return (w * smooth_huber(target - pred, beta)).sum() / pred.numel()
 
 
-def gradient_loss(pred: torch.Tensor, target: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+def gradient_loss(pred: torch.Tensor, target: torch.Tensor, w: torch.Tensor, *,
+                  pairs: str = "max") -> torch.Tensor:
     """The structural term ``1/|M| Σ_c w_c (|∇x m_c − ∇x m̂_c|² + |∇y m_c − ∇y m̂_c|²)``.
 
     Convention (forward differences, no padding):
@@ -179,6 +183,10 @@ def gradient_loss(pred: torch.Tensor, target: torch.Tensor, w: torch.Tensor) -> 
       left/lower edges of a region by ``w_bg`` and the right/upper ones by ``w_valid``);
     * the last column has no ``∇x`` and the last row no ``∇y`` (they contribute 0), and the
       sum is still divided by ``|M| = H·W``, all cells of the map.
+
+    ``pairs="min"`` weights a difference by the *smaller* weight instead: for maps that mean
+    something only where there is motion (a gated model's flow given motion), a difference
+    across the edge of a motion region compares with nothing and is left out.
 
     Parameters
     ----------
@@ -194,8 +202,11 @@ def gradient_loss(pred: torch.Tensor, target: torch.Tensor, w: torch.Tensor) -> 
     e = target - pred  # (..., H, W): ∇m − ∇m̂ = ∇(m − m̂)
     dx = e[..., :, 1:] - e[..., :, :-1]  # (..., H, W-1)
     dy = e[..., 1:, :] - e[..., :-1, :]  # (..., H-1, W)
-    wx = torch.maximum(w[..., :, 1:], w[..., :, :-1])  # (..., H, W-1)
-    wy = torch.maximum(w[..., 1:, :], w[..., :-1, :])  # (..., H-1, W)
+    if pairs not in ("max", "min"):
+        raise InvalidArgumentError(f"pairs must be 'max' or 'min', got {pairs!r}")
+    pick = torch.maximum if pairs == "max" else torch.minimum
+    wx = pick(w[..., :, 1:], w[..., :, :-1])  # (..., H, W-1)
+    wy = pick(w[..., 1:, :], w[..., :-1, :])  # (..., H-1, W)
     return ((wx * dx * dx).sum() + (wy * dy * dy).sum()) / pred.numel()
 
 
@@ -326,6 +337,8 @@ def egomod_loss(
     # Losses in float32 whatever the prediction's dtype: under bf16/fp16 autocast, sums over
     # B·H·W cells lose most of their digits.
     w = weight_map(valid, w_valid=cfg.w_valid, w_bg=cfg.w_bg)  # (B, H, W) float32
+    if "motion" in pred:
+        return _gated_loss(pred, target, cfg, valid, w)
     parts: dict[str, torch.Tensor] = {}
     total = w.new_zeros(())
     for key, weight in (("flow", cfg.flow_weight), ("entropy", cfg.entropy_weight)):
@@ -341,5 +354,44 @@ def egomod_loss(
     head = angle + cfg.lambda_grad * grad
     parts["direction_angle"], parts["direction_grad"], parts["direction"] = angle, grad, head
     total = total + cfg.direction_weight * head
+    parts["total"] = total
+    return total, {k: v.detach() for k, v in parts.items()}
+
+
+def _gated_loss(pred, target, cfg: LossConfig, valid: torch.Tensor, w: torch.Tensor):
+    """The loss of a gated model (``motion`` and ``flow_given_motion`` in ``pred``).
+
+    ``motion``: binary cross-entropy against ``valid`` over every cell (calibrated P(motion),
+    so that the expected flow ``motion × flow_given_motion`` is what MSE rewards). Flow given
+    motion, entropy and direction: the paper's Huber / angle terms on motion cells only
+    (weight ``w_valid``), their gradient terms over pairs of motion cells; plus the gradient
+    term of the expected flow map with the paper's weights (its structure, background
+    included).
+    """
+    import torch.nn.functional as F
+
+    if "flow_given_motion" not in pred:
+        raise InvalidArgumentError("a gated prediction needs 'flow_given_motion' beside 'motion'")
+    m = valid.float() * cfg.w_valid  # (B, H, W)
+    parts: dict[str, torch.Tensor] = {}
+    p_motion = pred["motion"].float().clamp(1e-6, 1 - 1e-6)
+    parts["motion"] = F.binary_cross_entropy(p_motion, valid.float())
+    p, t = pred["flow_given_motion"].float(), target["flow"].float()
+    hub = weighted_huber(p, t, m, beta=cfg.huber_beta)
+    grad = gradient_loss(pred["flow"].float(), t, w)
+    parts["flow_huber"], parts["flow_grad"] = hub, grad
+    parts["flow"] = hub + cfg.lambda_grad * grad
+    p, t = pred["entropy"].float(), target["entropy"].float()
+    hub = weighted_huber(p, t, m, beta=cfg.huber_beta)
+    grad = gradient_loss(p, t, m, pairs="min")
+    parts["entropy_huber"], parts["entropy_grad"] = hub, grad
+    parts["entropy"] = hub + cfg.lambda_grad * grad
+    p, t = pred["direction"].float(), target["direction"].float()
+    angle = angle_loss(p, t, m)
+    grad = gradient_loss(p, t, _check_direction(p, t, m), pairs="min")
+    parts["direction_angle"], parts["direction_grad"] = angle, grad
+    parts["direction"] = angle + cfg.lambda_grad * grad
+    total = (cfg.motion_weight * parts["motion"] + cfg.flow_weight * parts["flow"]
+             + cfg.entropy_weight * parts["entropy"] + cfg.direction_weight * parts["direction"])
     parts["total"] = total
     return total, {k: v.detach() for k, v in parts.items()}

@@ -91,6 +91,25 @@ class ModelConfig:
         Length [m] the centred x, y are divided by, > 0, so that the MLP sees O(1) inputs
         (``preset(grid=...)`` uses the grid's centre and half its larger side, giving x, y in
         ``[-1, 1]``). z [m] and the unit quaternion are passed as they are (already O(1)).
+    embed_dim : int or None
+        Width of the transformer; tokens are projected ``D → embed_dim`` first (None: the
+        transformer works at ``D``, as in the paper). World-frame tokens are narrow (16).
+    prior : bool
+        Predict a *correction* to a per-cell prior stored in the model (:meth:`EgoMoD.
+        set_prior`: the Mean-MoD of the training scenes): each head adds its output to the
+        prior's logit, and the heads start at zero, so an untrained model *is* the prior and
+        can only gain by reading its inputs. Not in the paper.
+    gate : bool
+        A fourth head, ``motion``: the probability that a cell sees motion within the
+        horizon; ``flow`` is then ``motion × flow_given_motion`` and entropy and direction
+        are read as given motion. (Trained with a cross-entropy on motion and the regression
+        losses on motion cells only: a flow MAE that rewards predicting no motion anywhere
+        cannot pull the flow down.) Not in the paper.
+    token_skip : bool
+        Also hand the heads the input tokens themselves, resized from the ``g × g`` grid to
+        the map (world-frame tokens are laid out like the map, so each cell sees the evidence
+        of its own region directly; the transformer and decoder add the rest). Not in the
+        paper.
     """
 
     map_shape: tuple[int, int]
@@ -108,6 +127,10 @@ class ModelConfig:
     pos_embed: bool = True
     pose_center: tuple[float, float] = (0.0, 0.0)
     pose_scale: float = 1.0
+    embed_dim: int | None = None
+    prior: bool = False
+    gate: bool = False
+    token_skip: bool = False
 
     def __post_init__(self) -> None:
         try:
@@ -146,10 +169,18 @@ class ModelConfig:
             v = getattr(self, key)
             if not (_is_int(v) and v > 0):
                 raise ConfigError(f"model config: {key} must be a positive int, got {v!r}")
-        if self.token_dim % self.heads:
+        if self.embed_dim is not None and not (_is_int(self.embed_dim) and self.embed_dim > 0):
+            raise ConfigError(f"model config: embed_dim must be a positive int or None, got "
+                              f"{self.embed_dim!r}")
+        if self.width % self.heads:
             raise ConfigError(
-                f"model config: token_dim {self.token_dim} must be divisible by heads {self.heads}"
+                f"model config: the transformer width {self.width} (embed_dim, else "
+                f"token_dim) must be divisible by heads {self.heads}"
             )
+        for key in ("prior", "gate", "token_skip"):
+            if not isinstance(getattr(self, key), bool):
+                raise ConfigError(f"model config: {key} must be a bool, got "
+                                  f"{getattr(self, key)!r}")
         for key in ("dropout", "patch_dropout"):
             v = getattr(self, key)
             if not (_is_real(v) and 0.0 <= v < 1.0):
@@ -173,6 +204,11 @@ class ModelConfig:
         """``N = g·g``, the number of patch tokens the network expects."""
         return self.token_grid * self.token_grid
 
+    @property
+    def width(self) -> int:
+        """The transformer's width: ``embed_dim`` when set, else ``token_dim``."""
+        return self.embed_dim if self.embed_dim is not None else self.token_dim
+
     # ------------------------------------------------------------------ presets
     @classmethod
     def preset(
@@ -187,11 +223,15 @@ class ModelConfig:
 
         Parameters
         ----------
-        name : {"paper", "cpu"}
+        name : {"paper", "cpu", "world"}
             ``"paper"``: V-JEPA 2 ViT-G/384 tokens (g 48, D 1408), P 256, decoder
-            (128, 64, 32). ``"cpu"``: the default ``flowstats`` encoder's tokens (g 8, D 64),
-            P 64, decoder (32, 16, 8), sized to train on a 2-core CPU in minutes. Both keep
-            the paper's transformer (2 layers, 8 heads, FF 512, dropout 0.2) and pose MLP.
+            (128, 64, 32). ``"cpu"``: the ``flowstats`` encoder's tokens (g 8, D 64),
+            P 64, decoder (32, 16, 8), sized to train on a 2-core CPU in minutes.
+            ``"world"``: the world-frame encoders' tokens (``detections``, ``egoflow``: g 16,
+            D 16) projected to a width of 64 (4 heads, FF 256, dropout 0.1), P 64, decoder
+            (32, 16, 8), on top of the prior with the motion gate. ``paper`` and ``cpu`` keep
+            the paper's transformer (2 layers, 8 heads, FF 512, dropout 0.2); all the paper's
+            pose MLP.
         map_shape : (int, int), optional
             ``(H, W)`` of the site grid.
         grid : GridSpec, optional
@@ -212,6 +252,22 @@ class ModelConfig:
                 "token_dim": 64,
                 "proj_dim": 64,
                 "decoder_channels": (32, 16, 8),
+            },
+            "world": {
+                "token_grid": 16,
+                "token_dim": 16,
+                "embed_dim": 64,
+                # 4 heads, FF 256, dropout 0.1: attention over 257 tokens with the paper's 8
+                # heads and dropout 0.2 ran at a fifth of the speed on a CPU (the dropout mask
+                # of the attention matrix dominated)
+                "heads": 4,
+                "ff_dim": 256,
+                "dropout": 0.1,
+                "proj_dim": 64,
+                "decoder_channels": (32, 16, 8),
+                "prior": True,
+                "gate": True,
+                "token_skip": True,
             },
         }
         if name not in presets:
@@ -237,8 +293,16 @@ class ModelConfig:
 
     # ------------------------------------------------------------------ (de)serialisation
     def to_dict(self) -> dict[str, Any]:
-        """A JSON/YAML-friendly dict (tuples as lists) that :meth:`from_dict` reads back."""
+        """A JSON/YAML-friendly dict (tuples as lists) that :meth:`from_dict` reads back.
+
+        Fields at their defaults that older checkpoints lack (``embed_dim``, ``prior``,
+        ``gate``) are left out, so a model of the first release keeps its exact config.
+        """
         d = asdict(self)
+        for key, default in (("embed_dim", None), ("prior", False), ("gate", False),
+                             ("token_skip", False)):
+            if d[key] == default:
+                del d[key]
         for key in ("map_shape", "pose_center", "decoder_channels"):
             d[key] = list(d[key])
         return d
@@ -360,7 +424,9 @@ class EgoMoD(nn.Module):
             raise InvalidArgumentError(f"EgoMoD needs a ModelConfig, got {type(config).__name__}")
         self.config = config
         c = config
-        d = c.token_dim
+        d = c.width
+        # World tokens are narrow: project them to the transformer's width first.
+        self.embed = nn.Linear(c.token_dim, d) if c.embed_dim is not None else None
 
         # Pose normalisation constants as buffers: they follow .to(device) and live in the
         # state dict, so a checkpoint cannot be loaded into a model normalising differently.
@@ -408,9 +474,63 @@ class EgoMoD(nn.Module):
             blocks.append(_ConvBlock(c_in, c_out, size))
             c_in = c_out
         self.decoder = nn.Sequential(*blocks)
+        if c.token_skip:
+            c_in += c.token_dim
         self.flow_head = _Head(c_in, 1)
         self.entropy_head = _Head(c_in, 1)
         self.direction_head = _Head(c_in, 2)
+        self.motion_head = _Head(c_in, 1) if c.gate else None
+        if c.prior:
+            h, w = c.map_shape
+            # The prior, as the pre-activation values the heads add to (set_prior fills them).
+            self.register_buffer("prior_flow", torch.zeros(h, w))  # logit of flow (| motion)
+            self.register_buffer("prior_entropy", torch.zeros(h, w))  # logit of entropy
+            self.register_buffer("prior_direction", torch.zeros(2, h, w))  # atanh of (cos, sin)
+            self.register_buffer("prior_motion", torch.zeros(h, w))  # logit of P(motion)
+            for head in (self.flow_head, self.entropy_head, self.direction_head,
+                         self.motion_head):
+                if head is not None:  # start at the prior (tiny weights: no dead gradients)
+                    nn.init.normal_(head.out.weight, std=1e-3)
+                    nn.init.zeros_(head.out.bias)
+
+    @torch.no_grad()
+    def set_prior(self, *, flow, entropy, direction, motion=None) -> None:
+        """Store the prior the heads correct (``config.prior``): per-cell maps of the site.
+
+        Parameters
+        ----------
+        flow : array_like, shape (H, W)
+            Normalised flow in [0, 1] — given motion when ``config.gate`` (the mean flow of
+            the training samples with motion in the cell), else the mean flow.
+        entropy : array_like, shape (H, W)
+            Normalised entropy in [0, 1] (given motion when gated).
+        direction : array_like, shape (2, H, W)
+            Mean ``(cos, sin)`` (a vector of length ≤ 1; its length says how consistent).
+        motion : array_like, shape (H, W), optional
+            P(motion) per cell (``config.gate``: required).
+        """
+        c = self.config
+        if not c.prior:
+            raise InvalidArgumentError("set_prior: this model has no prior (config.prior is "
+                                       "False)")
+        h, w = c.map_shape
+
+        def t(a, shape, name):
+            a = torch.as_tensor(a, dtype=torch.float32, device=self.prior_flow.device)
+            if tuple(a.shape) != shape or not torch.isfinite(a).all():
+                raise InvalidArgumentError(f"set_prior: {name} must be finite with shape "
+                                           f"{shape}, got {tuple(a.shape)}")
+            return a
+
+        eps = 1e-3
+        self.prior_flow.copy_(torch.logit(t(flow, (h, w), "flow").clamp(eps, 1 - eps)))
+        self.prior_entropy.copy_(torch.logit(t(entropy, (h, w), "entropy").clamp(eps, 1 - eps)))
+        self.prior_direction.copy_(torch.atanh(t(direction, (2, h, w), "direction")
+                                               .clamp(-0.95, 0.95)))
+        if c.gate:
+            if motion is None:
+                raise InvalidArgumentError("set_prior: a gated model needs the motion prior")
+            self.prior_motion.copy_(torch.logit(t(motion, (h, w), "motion").clamp(eps, 1 - eps)))
 
     # ------------------------------------------------------------------ helpers
     def normalise_pose(self, pose: torch.Tensor) -> torch.Tensor:
@@ -435,7 +555,7 @@ class EgoMoD(nn.Module):
                 f"tokens and pose must be tensors, got {type(tokens).__name__} and "
                 f"{type(pose).__name__}"
             )
-        want = f"(B, {c.num_tokens}, {c.token_dim})"
+        want = f"(B, {c.num_tokens}, {c.token_dim})"  # the encoder's width, before any embed
         if tokens.dim() != 3 or tuple(tokens.shape[1:]) != (c.num_tokens, c.token_dim):
             raise InvalidArgumentError(
                 f"tokens must have shape {want} (N = {c.token_grid}² tokens of width D = "
@@ -472,6 +592,8 @@ class EgoMoD(nn.Module):
         dict of Tensor
             ``flow`` (B, H, W) in [0, 1] (flow / flow_scale); ``entropy`` (B, H, W) in [0, 1]
             (entropy / log B); ``direction`` (B, 2, H, W) in [-1, 1], channels (cos, sin).
+            With ``config.gate`` also ``motion`` (B, H, W), P(motion), and
+            ``flow_given_motion`` (B, H, W); ``flow`` is then their product.
 
         Raises
         ------
@@ -483,8 +605,8 @@ class EgoMoD(nn.Module):
         b = tokens.shape[0]
         pose = pose.to(tokens.dtype)
 
-        z_pose = self.pose_proj(self.pose_mlp(self.normalise_pose(pose)))  # (B, D)
-        patches = tokens  # (B, N, D)
+        z_pose = self.pose_proj(self.pose_mlp(self.normalise_pose(pose)))  # (B, D')
+        patches = tokens if self.embed is None else self.embed(tokens)  # (B, N, D')
         if self.training and c.patch_dropout > 0:
             keep = torch.rand(b, c.num_tokens, 1, device=tokens.device) >= c.patch_dropout
             patches = patches * keep.to(patches.dtype) / (1.0 - c.patch_dropout)  # (B, N, D)
@@ -497,11 +619,27 @@ class EgoMoD(nn.Module):
         x = self.proj(patches)  # (B, N, P)
         x = x.transpose(1, 2).reshape(b, c.proj_dim, c.token_grid, c.token_grid)  # (B, P, g, g)
         x = self.decoder(x)  # (B, C, H, W)
+        if c.token_skip:
+            g = tokens.transpose(1, 2).reshape(b, c.token_dim, c.token_grid, c.token_grid)
+            g = F.interpolate(g, size=tuple(c.map_shape), mode="nearest")  # (B, D, H, W)
+            x = torch.cat([x, g], dim=1)  # (B, C + D, H, W)
 
-        flow = torch.sigmoid(self.flow_head(x)).squeeze(1)  # (B, H, W)
-        entropy = torch.sigmoid(self.entropy_head(x)).squeeze(1)  # (B, H, W)
-        direction = torch.tanh(self.direction_head(x))  # (B, 2, H, W)
-        return {"flow": flow, "entropy": entropy, "direction": direction}
+        f = self.flow_head(x).squeeze(1)  # (B, H, W) pre-activation
+        e = self.entropy_head(x).squeeze(1)  # (B, H, W)
+        d = self.direction_head(x)  # (B, 2, H, W)
+        if c.prior:
+            f, e, d = f + self.prior_flow, e + self.prior_entropy, d + self.prior_direction
+        out = {"entropy": torch.sigmoid(e), "direction": torch.tanh(d)}
+        flow = torch.sigmoid(f)  # (B, H, W)
+        if self.motion_head is not None:
+            m = self.motion_head(x).squeeze(1)  # (B, H, W)
+            if c.prior:
+                m = m + self.prior_motion
+            out["motion"] = torch.sigmoid(m)
+            out["flow_given_motion"] = flow
+            flow = out["motion"] * flow  # the expected flow
+        out["flow"] = flow
+        return out
 
 
 def count_parameters(model: nn.Module, *, trainable_only: bool = True) -> int:

@@ -52,7 +52,9 @@ class TrainConfig:
     horizon_s : float
         Which target horizon of the dataset to learn (10 or 20 s in the paper).
     preset : str
-        Model preset, ``"cpu"`` or ``"paper"`` (:meth:`egomod.model.ModelConfig.preset`).
+        Model preset, ``"cpu"``, ``"paper"`` or ``"world"``
+        (:meth:`egomod.model.ModelConfig.preset`). ``"world"``: world-frame tokens, on top of
+        the training scenes' Mean-MoD, with the motion gate.
     model : dict
         Overrides of the preset's :class:`~egomod.model.ModelConfig`.
     loss : dict
@@ -75,7 +77,7 @@ class TrainConfig:
     preset: str = "cpu"
     model: dict = field(default_factory=dict)
     loss: dict = field(default_factory=dict)
-    encoder: dict = field(default_factory=lambda: {"name": "flowstats"})
+    encoder: dict | None = None
     epochs: int | None = None
     batch_size: int = 8
     lr: float | None = None
@@ -92,11 +94,15 @@ class TrainConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "model", dict(self.model))
         object.__setattr__(self, "loss", dict(self.loss))
+        if self.preset not in ("cpu", "paper", "world"):
+            raise ConfigError(f"train config: preset must be 'cpu', 'paper' or 'world', got "
+                              f"{self.preset!r}")
+        if self.encoder is None:
+            object.__setattr__(self, "encoder", {"name": "detections" if self.preset == "world"
+                                                 else "flowstats"})
         object.__setattr__(self, "encoder", dict(self.encoder))
-        if self.preset not in ("cpu", "paper"):
-            raise ConfigError(f"train config: preset must be 'cpu' or 'paper', got {self.preset!r}")
         if self.epochs is None:
-            object.__setattr__(self, "epochs", 50 if self.preset == "paper" else 40)
+            object.__setattr__(self, "epochs", {"paper": 50, "cpu": 40, "world": 20}[self.preset])
         if self.lr is None:
             object.__setattr__(self, "lr", 1e-4 if self.preset == "paper" else 1e-3)
         for key in ("epochs", "batch_size"):
@@ -346,6 +352,60 @@ def _batch(data: TrainingData, idx, device):
     return t(data.tokens), t(data.poses), target
 
 
+WORLD_ENCODERS = ("detections", "egoflow")
+"""Encoders whose config names the site (and, for egoflow, the camera) they run on."""
+
+
+def _site_encoder(enc: dict, ds) -> dict:
+    """The encoder config with the dataset's site (and camera) where a world encoder needs
+    them and the config does not say."""
+    enc = dict(enc)
+    if enc.get("name") in WORLD_ENCODERS:
+        enc.setdefault("site", ds.config.site)
+        enc.setdefault("frames", ds.config.clip_frames)
+        if enc["name"] == "egoflow":
+            enc.setdefault("camera", dict(ds.config.camera))
+            enc.setdefault("clip_duration_s", ds.config.clip_duration_s)
+    return enc
+
+
+def fit_prior(data: TrainingData, idx, *, gated: bool) -> dict:
+    """The per-cell prior of a ``prior`` model from the samples ``idx`` (the train scenes).
+
+    Gated: ``motion`` = the share of samples with motion in the cell, and ``flow``,
+    ``entropy``, ``direction`` their means over those samples (given motion; cells that never
+    see motion get the mean over all motion cells). Ungated: the plain means (Mean-MoD).
+    Either way the model's expected flow starts at the Mean-MoD flow.
+    """
+    idx = np.asarray(idx)
+    h, w = data.flow.shape[1:]
+    n = np.zeros((h, w))
+    sums = {"flow": np.zeros((h, w)), "entropy": np.zeros((h, w)),
+            "direction": np.zeros((2, h, w))}
+    for s in range(0, len(idx), 256):  # chunks: the arrays are (K, H, W) each
+        b = idx[s:s + 256]
+        v = data.valid[b]
+        n += v.sum(axis=0)
+        for key in ("flow", "entropy"):
+            a = data.__dict__[key][b].astype(np.float64)
+            sums[key] += (a * v).sum(axis=0) if gated else a.sum(axis=0)
+        d = data.direction[b].astype(np.float64)  # (k, 2, H, W), (0, 0) without motion
+        sums["direction"] += d.sum(axis=0)
+    k = max(len(idx), 1)
+    if not gated:
+        return {key: v / k for key, v in sums.items()}
+    seen = n > 0
+    out = {}
+    for key in ("flow", "entropy"):
+        cond = np.divide(sums[key], n, out=np.zeros((h, w)), where=seen)
+        cond[~seen] = cond[seen].mean() if seen.any() else 0.5
+        out[key] = cond
+    out["direction"] = np.divide(sums["direction"], n, out=np.zeros((2, h, w)),
+                                 where=seen[None])
+    out["motion"] = n / k
+    return out
+
+
 def _evaluate_loss(model, data: TrainingData, idx, batch_size, loss_cfg, device) -> dict:
     import torch
 
@@ -405,7 +465,7 @@ def train(
         if dist.main:
             out.mkdir(parents=True, exist_ok=True)
         grid = ds.grid()
-        encoder = encoder_from_config(config.encoder)
+        encoder = encoder_from_config(_site_encoder(config.encoder, ds))
         split = ds.splits  # by whole scene: validation clips are not near-copies of training
         if dist.main:  # one process fills the feature cache; the others then read it
             from egomod.encoders import encode_dataset
@@ -429,7 +489,10 @@ def train(
                                        token_dim=encoder.dim, **config.model)
         loss_cfg = LossConfig(**config.loss)
         torch.manual_seed(config.seed)  # identical initial weights on every rank
-        model = EgoMoD(model_cfg).to(dist.device)
+        model = EgoMoD(model_cfg)
+        if model_cfg.prior:  # the Mean-MoD of the train scenes: where the model starts
+            model.set_prior(**fit_prior(data, train_idx, gated=model_cfg.gate))
+        model = model.to(dist.device)
         opt = torch.optim.AdamW(model.parameters(), lr=config.lr, eps=config.adam_eps,
                                 weight_decay=config.weight_decay)
         steps_per_epoch = len(train_idx) // config.batch_size  # drop_last: equal global batches

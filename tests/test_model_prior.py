@@ -1,0 +1,126 @@
+"""EgoMoD on top of a prior, with the motion gate and the token skip (the world preset)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from egomod.errors import InvalidArgumentError
+from egomod.losses import egomod_loss
+from egomod.model import EgoMoD, ModelConfig
+from egomod.train import TrainingData, fit_prior
+
+SHAPE = (20, 12)
+
+
+def world(**kw) -> EgoMoD:
+    torch.manual_seed(0)
+    return EgoMoD(ModelConfig.preset("world", map_shape=SHAPE, token_grid=4, **kw))
+
+
+def prior_maps(rng):
+    h, w = SHAPE
+    ang = rng.uniform(-np.pi, np.pi, (h, w))
+    return {"flow": rng.uniform(0.1, 0.9, (h, w)), "entropy": rng.uniform(0.1, 0.9, (h, w)),
+            "direction": 0.8 * np.stack([np.cos(ang), np.sin(ang)]),
+            "motion": rng.uniform(0.05, 0.6, (h, w))}
+
+
+def test_an_untrained_prior_model_predicts_its_prior():
+    m = world()
+    p = prior_maps(np.random.default_rng(1))
+    m.set_prior(**p)
+    m.eval()
+    with torch.no_grad():
+        out = m(torch.randn(3, 16, 16), torch.randn(3, 7))
+    assert set(out) == {"flow", "entropy", "direction", "motion", "flow_given_motion"}
+    # the heads start (almost) at zero: the output is the prior, expected flow = P · flow
+    np.testing.assert_allclose(out["motion"][0].numpy(), p["motion"], atol=0.02)
+    np.testing.assert_allclose(out["flow_given_motion"][1].numpy(), p["flow"], atol=0.02)
+    np.testing.assert_allclose(out["flow"][2].numpy(), p["motion"] * p["flow"], atol=0.02)
+    np.testing.assert_allclose(out["direction"][0].numpy(), p["direction"], atol=0.02)
+    np.testing.assert_allclose(out["entropy"][0].numpy(), p["entropy"], atol=0.02)
+    # the prior lives in the state dict: a checkpoint carries it
+    m2 = world()
+    m2.load_state_dict(m.state_dict())
+    assert torch.equal(m2.prior_motion, m.prior_motion)
+
+
+def test_set_prior_checks_its_maps():
+    m = world()
+    p = prior_maps(np.random.default_rng(2))
+    with pytest.raises(InvalidArgumentError, match="needs the motion prior"):
+        m.set_prior(**{k: v for k, v in p.items() if k != "motion"})
+    with pytest.raises(InvalidArgumentError, match="flow must be finite with shape"):
+        m.set_prior(**{**p, "flow": np.zeros((3, 3))})
+    plain = EgoMoD(ModelConfig.preset("cpu", map_shape=SHAPE))
+    with pytest.raises(InvalidArgumentError, match="has no prior"):
+        plain.set_prior(**p)
+
+
+def test_old_configs_keep_their_exact_dict():
+    cfg = ModelConfig.preset("cpu", map_shape=SHAPE)
+    d = cfg.to_dict()
+    assert not {"embed_dim", "prior", "gate", "token_skip"} & set(d)  # first-release dicts
+    assert ModelConfig.from_dict(d) == cfg
+    w = ModelConfig.preset("world", map_shape=SHAPE)
+    assert ModelConfig.from_dict(w.to_dict()) == w and w.width == 64
+
+
+def test_the_gated_loss_reads_flow_given_motion_on_motion_cells_only():
+    b, (h, w) = 2, SHAPE
+    rng = np.random.default_rng(3)
+    valid = torch.from_numpy(rng.random((b, h, w)) < 0.2)
+    tgt = {"flow": torch.rand(b, h, w) * valid, "entropy": torch.rand(b, h, w) * valid,
+           "direction": torch.rand(b, 2, h, w) * valid[:, None], "valid": valid}
+    motion = torch.full((b, h, w), 0.3)
+    cond = torch.rand(b, h, w)
+    pred = {"motion": motion, "flow_given_motion": cond, "flow": motion * cond,
+            "entropy": torch.rand(b, h, w), "direction": torch.rand(b, 2, h, w)}
+    total, parts = egomod_loss(pred, tgt)
+    # BCE of a constant 0.3 against the motion mask, by hand
+    v = valid.float()
+    bce = -(v * np.log(0.3) + (1 - v) * np.log(0.7)).mean()
+    assert float(parts["motion"]) == pytest.approx(float(bce), rel=1e-5)
+    # changing flow-given-motion where there is no motion leaves its Huber term alone
+    pred2 = dict(pred, flow_given_motion=torch.where(valid, cond, cond + 0.5))
+    _, parts2 = egomod_loss(pred2, tgt)
+    assert float(parts2["flow_huber"]) == pytest.approx(float(parts["flow_huber"]))
+    assert float(total) == pytest.approx(sum(float(parts[k]) for k in
+                                             ("motion", "flow", "entropy", "direction")))
+
+
+def test_fit_prior_by_hand():
+    k, (h, w) = 4, (2, 3)
+    valid = np.zeros((k, h, w), bool)
+    valid[:2, 0, 0] = True  # cell (0, 0): motion in 2 of 4 samples
+    flow = np.zeros((k, h, w), np.float32)
+    flow[0, 0, 0], flow[1, 0, 0] = 0.2, 0.6
+    direction = np.zeros((k, 2, h, w), np.float32)
+    direction[0, :, 0, 0] = (1.0, 0.0)
+    direction[1, :, 0, 0] = (0.0, 1.0)
+    data = TrainingData(tokens=np.zeros((k, 1, 1), np.float32), poses=np.zeros((k, 7)),
+                        flow=flow, entropy=flow.copy(), direction=direction, valid=valid,
+                        fov=np.zeros((k, h, w), bool), scene=np.array(["s"] * k))
+    p = fit_prior(data, np.arange(k), gated=True)
+    assert p["motion"][0, 0] == pytest.approx(0.5) and p["motion"][1, 1] == 0.0
+    assert p["flow"][0, 0] == pytest.approx(0.4)  # the mean over the two samples with motion
+    assert p["flow"][1, 2] == pytest.approx(0.4)  # never moving: the motion cells' mean
+    np.testing.assert_allclose(p["direction"][:, 0, 0], [0.5, 0.5])
+    plain = fit_prior(data, np.arange(k), gated=False)
+    assert plain["flow"][0, 0] == pytest.approx(0.2)  # Mean-MoD: (0.2 + 0.6) / 4
+    # gated: motion x flow given motion is the Mean-MoD flow
+    assert p["motion"][0, 0] * p["flow"][0, 0] == pytest.approx(plain["flow"][0, 0])
+
+
+def test_the_token_skip_hands_each_cell_its_own_region():
+    m = world()
+    m.eval()
+    tok = torch.zeros(1, 16, 16)
+    tok2 = tok.clone()
+    tok2[0, 0, :] = 5.0  # token (0, 0): the map's lowest-y, lowest-x region
+    with torch.no_grad():
+        a, b = m(tok, torch.zeros(1, 7)), m(tok2, torch.zeros(1, 7))
+    diff = (a["flow"] - b["flow"]).abs()[0]
+    assert diff[:5, :3].mean() > diff[-5:, -3:].mean()  # the change starts where its token is
