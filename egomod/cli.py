@@ -172,7 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--checkpoint", required=True, type=Path, metavar="CK")
     src = pr.add_mutually_exclusive_group(required=True)
     src.add_argument("--clip", type=Path, metavar="CLIP.npz",
-                     help="an .npz with 'frames' (8, H, W, 3) uint8 and optionally 'pose'")
+                     help="an .npz with 'frames' (8, H, W, 3) uint8 and optionally 'pose' (7,), "
+                     "'frame_poses' (8, 7) and 'ego' (n, 4) person detections (world encoders)")
     src.add_argument("--video", type=Path, metavar="FILE", help="mp4/avi/...: 8 frames sampled")
     src.add_argument("--frames", type=Path, metavar="DIR", help="a folder of images")
     pr.add_argument("--pose", default=None, metavar="x,y,z,qx,qy,qz,qw",
@@ -253,12 +254,15 @@ def _parse_pose(text: str):
 
 
 def _cmd_predict(args) -> int:
-    from egomod.predict import Predictor, read_clip_npz, read_frames_dir, read_video
+    from egomod.predict import Predictor, read_clip, read_frames_dir, read_video
 
     pred = Predictor.from_checkpoint(args.checkpoint)
     pose = _parse_pose(args.pose) if args.pose else None
+    extra = {}
     if args.clip is not None:
-        frames, stored = read_clip_npz(args.clip)
+        clip = read_clip(args.clip)
+        frames, stored = clip["frames"], clip.get("pose")
+        extra = {k: clip[k] for k in ("frame_poses", "ego") if k in clip}
         pose = pose if pose is not None else stored
         what = str(args.clip)
     elif args.video is not None:
@@ -267,7 +271,7 @@ def _cmd_predict(args) -> int:
         frames, what = read_frames_dir(args.frames, pred.frames), str(args.frames)
     if pose is None:
         raise InvalidArgumentError(f"{what}: no pose stored; give --pose x,y,z,qx,qy,qz,qw")
-    mod = pred.predict(frames, pose)
+    mod = pred.predict(frames, pose, **extra)
     mod.metadata["input"] = what
     mod.save(args.out)
     print(f"predicted from {what} with {args.checkpoint} "

@@ -47,6 +47,21 @@ def sample_indices(n_available: int, n: int) -> np.ndarray:
     return np.round(np.linspace(0, n_available - 1, n)).astype(np.int64)
 
 
+def read_clip(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Everything a clip ``.npz`` holds for prediction: ``frames`` (T, H, W, 3) uint8 and, if
+    stored, ``pose`` (7,), ``frame_poses`` (T, 7) and ``ego`` (n, 4) detections."""
+    path = Path(path)
+    frames, pose = read_clip_npz(path)
+    out = {"frames": frames}
+    if pose is not None:
+        out["pose"] = pose
+    with np.load(path, allow_pickle=False) as z:
+        for key in ("frame_poses", "ego"):
+            if key in z.files:
+                out[key] = z[key]
+    return out
+
+
 def read_clip_npz(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
     """``frames`` (T, H, W, 3) uint8 and, if stored, ``pose`` (7,) from a clip ``.npz``."""
     path = Path(path)
@@ -157,21 +172,59 @@ class Predictor:
             f = np.stack([cv2.resize(x, (w, h), interpolation=cv2.INTER_AREA) for x in f])
         return f
 
-    def predict_maps(self, frames: np.ndarray, pose) -> dict[str, np.ndarray]:
-        """The network's raw outputs for one clip: flow, entropy (H, W), direction (2, H, W)."""
+    def tokens(self, frames: np.ndarray | None, pose, *, frame_poses=None, ego=None
+               ) -> np.ndarray:
+        """The encoder's ``(N, D)`` tokens of one clip.
+
+        A video encoder reads ``frames`` only; the world-frame encoders also need
+        ``frame_poses`` (T, 7), the robot pose at each frame (default: ``pose`` at every
+        frame, a robot standing still), and ``detections`` the robot's person detections
+        during the clip, ``ego`` (n, 4) rows ``(t, x, y, α)`` (default: none).
+        """
+        inputs = self.encoder.inputs
+        batch: dict = {}
+        if "frames" in inputs:
+            if frames is None:
+                raise InvalidArgumentError(f"encoder {self.encoder.name} needs the clip's "
+                                           f"frames")
+            batch["frames"] = self.prepare(frames)[None]
+        if "frame_poses" in inputs:
+            fp = (np.stack([check_pose(pose)] * self.frames) if frame_poses is None
+                  else np.stack([check_pose(q, where=f"frame_poses[{k}]")
+                                 for k, q in enumerate(np.asarray(frame_poses))]))
+            if len(fp) != self.frames:
+                raise InvalidArgumentError(f"frame_poses has {len(fp)} poses; this model "
+                                           f"takes {self.frames} frames")
+            batch["frame_poses"] = fp[None]
+        if "ego" in inputs:
+            e = np.zeros((0, 4)) if ego is None else np.asarray(ego, dtype=np.float64)
+            if e.ndim != 2 or e.shape[1] != 4 or not np.all(np.isfinite(e)):
+                raise InvalidArgumentError(f"ego detections must be finite (n, 4) rows "
+                                           f"(t, x, y, alpha), got shape {e.shape}")
+            batch["ego"] = [e]
+        return self.encoder.encode_inputs(batch)[0]
+
+    def predict_maps(self, frames: np.ndarray | None, pose, *, frame_poses=None, ego=None,
+                     tokens: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The network's raw outputs for one clip: flow, entropy (H, W), direction (2, H, W)
+        (and, for a gated model, motion and flow given motion). ``tokens`` (N, D), when
+        given, are used instead of encoding the clip (e.g. cached features)."""
         torch = self._torch
-        clip = self.prepare(frames)
         p = check_pose(pose)
-        tokens = self.encoder.encode(clip)  # (N, D)
+        if tokens is None:
+            tokens = self.tokens(frames, pose, frame_poses=frame_poses, ego=ego)  # (N, D)
+        tokens = np.asarray(tokens, dtype=np.float32)
         with torch.no_grad():
             out = self.model(torch.from_numpy(tokens[None]), torch.from_numpy(p[None]))
         return {k: v[0].numpy() for k, v in out.items()}
 
-    def predict(self, frames: np.ndarray, pose, *, valid_threshold: float = 0.05):
-        """A :class:`~egomod.mod.MapOfDynamics` predicted from one clip and its end pose."""
+    def predict(self, frames: np.ndarray | None, pose, *, valid_threshold: float = 0.05,
+                frame_poses=None, ego=None, tokens: np.ndarray | None = None):
+        """A :class:`~egomod.mod.MapOfDynamics` predicted from one clip and its end pose
+        (see :meth:`tokens` for what the world-frame encoders need beside the frames)."""
         if not (0 <= valid_threshold < 1):
             raise InvalidArgumentError(f"valid_threshold must be in [0, 1), got {valid_threshold}")
-        raw = self.predict_maps(frames, pose)
+        raw = self.predict_maps(frames, pose, frame_poses=frame_poses, ego=ego, tokens=tokens)
         norm = self.checkpoint["normalisation"]
         flow_n = raw["flow"].astype(np.float64)
         valid = flow_n >= valid_threshold
