@@ -158,7 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--preset", choices=["cpu", "paper", "world"], default=None,
                    help="cpu (flowstats tokens), paper (Table III), world (world-frame tokens on "
                    "top of the Mean-MoD prior, with the motion gate)")
-    t.add_argument("--encoder", default=None, help="frozen encoder name (default flowstats)")
+    t.add_argument("--encoder", default=None,
+                   help="frozen encoder: flowstats, detections, egoflow or vjepa2 (default "
+                   "flowstats; detections with --preset world)")
+    t.add_argument("--encoder-model-dir", type=Path, default=None, metavar="DIR",
+                   help="vjepa2: the local V-JEPA 2 checkpoint folder (save_pretrained)")
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--batch-size", type=int, default=None)
     t.add_argument("--lr", type=_positive_float, default=None)
@@ -181,7 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", required=True, type=Path, metavar="MOD.npz")
     pr.add_argument("--plot", type=Path, metavar="PNG")
     pr.add_argument("--rerun", type=Path, metavar="RRD")
-    ev = sub.add_parser("evaluate", help="the paper's Table I and II on the held-out scene")
+    ev = sub.add_parser("evaluate", help="the paper's Table I and II over the held-out test "
+                        "scenes")
     ev.add_argument("--data", required=True, type=Path, metavar="DIR")
     ev.add_argument("--checkpoint", action="append", default=[], metavar="T=CK",
                     help="horizon [s] = checkpoint, once per horizon (e.g. 10=runs/h10/best.pt)")
@@ -205,7 +210,7 @@ def _cmd_evaluate(args) -> int:
         cks[hv] = path
     import shlex
 
-    result = evaluate(args.data, cks, args.out, qualitative=not args.no_plot,
+    result = evaluate(args.data, cks, args.out, qualitative=not args.no_plot, progress=True,
                       command=" ".join(shlex.quote(a) for a in ["egomod", *args.argv]))
     print((args.out / "table1.md").read_text())
     if "table2" in result:
@@ -227,6 +232,15 @@ def _cmd_train(args) -> int:
             cfg[key] = val
     if args.encoder is not None:
         cfg["encoder"] = {"name": args.encoder}
+    if args.encoder_model_dir is not None:
+        enc = cfg.get("encoder") or {}
+        if enc.get("name") != "vjepa2":
+            raise InvalidArgumentError(
+                f"--encoder-model-dir is for --encoder vjepa2, not {enc.get('name', 'the default')}")
+        cfg["encoder"] = {**enc, "model_dir": str(args.encoder_model_dir)}
+    elif (cfg.get("encoder") or {}).get("name") == "vjepa2" and "model_dir" not in cfg["encoder"]:
+        raise InvalidArgumentError("--encoder vjepa2 needs --encoder-model-dir DIR (a local "
+                                   "V-JEPA 2 checkpoint folder; nothing is downloaded)")
     config = TrainConfig.from_dict(cfg)
     if args.threads is not None:
         import torch

@@ -358,6 +358,32 @@ def egomod_loss(
     return total, {k: v.detach() for k, v in parts.items()}
 
 
+def direction_bin_loss(logits: torch.Tensor, target: torch.Tensor, w: torch.Tensor
+                       ) -> torch.Tensor:
+    """Cross-entropy of the dominant-direction bin, ``1/(B·H·W) Σ_c w_c · CE_c``.
+
+    Parameters
+    ----------
+    logits : Tensor, shape (B, nb, H, W)
+        Per-cell logits over the ``nb`` direction bins (bin ``b`` centred on ``b·2π/nb``).
+    target : Tensor, shape (B, 2, H, W)
+        ``(cos, sin)`` of the GT dominant direction (a bin centre; (0, 0) without motion).
+    w : Tensor, shape (B, H, W)
+        Weight map (zero where the cell has no motion).
+
+    Returns
+    -------
+    Tensor, shape ()
+    """
+    import torch.nn.functional as F
+
+    nb = logits.shape[1]
+    angle = torch.atan2(target[:, 1], target[:, 0])  # (B, H, W)
+    cls = torch.floor(angle * (nb / (2 * math.pi)) + 0.5).long() % nb  # as mod.direction_bins
+    ce = F.cross_entropy(logits, cls, reduction="none")  # (B, H, W)
+    return (w * ce).sum() / ce.numel()
+
+
 def _gated_loss(pred, target, cfg: LossConfig, valid: torch.Tensor, w: torch.Tensor):
     """The loss of a gated model (``motion`` and ``flow_given_motion`` in ``pred``).
 
@@ -386,11 +412,16 @@ def _gated_loss(pred, target, cfg: LossConfig, valid: torch.Tensor, w: torch.Ten
     grad = gradient_loss(p, t, m, pairs="min")
     parts["entropy_huber"], parts["entropy_grad"] = hub, grad
     parts["entropy"] = hub + cfg.lambda_grad * grad
-    p, t = pred["direction"].float(), target["direction"].float()
-    angle = angle_loss(p, t, m)
-    grad = gradient_loss(p, t, _check_direction(p, t, m), pairs="min")
-    parts["direction_angle"], parts["direction_grad"] = angle, grad
-    parts["direction"] = angle + cfg.lambda_grad * grad
+    if "direction_logits" in pred:  # classification over the bins: cross-entropy, no gradient
+        parts["direction_ce"] = direction_bin_loss(pred["direction_logits"].float(),
+                                                   target["direction"].float(), m)
+        parts["direction"] = parts["direction_ce"]
+    else:
+        p, t = pred["direction"].float(), target["direction"].float()
+        angle = angle_loss(p, t, m)
+        grad = gradient_loss(p, t, _check_direction(p, t, m), pairs="min")
+        parts["direction_angle"], parts["direction_grad"] = angle, grad
+        parts["direction"] = angle + cfg.lambda_grad * grad
     total = (cfg.motion_weight * parts["motion"] + cfg.flow_weight * parts["flow"]
              + cfg.entropy_weight * parts["entropy"] + cfg.direction_weight * parts["direction"])
     parts["total"] = total

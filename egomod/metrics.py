@@ -64,9 +64,13 @@ SSIM_K2 = 0.03
 METRIC_NAMES = (
     "flow_mse", "flow_mae", "flow_ssim",
     "entropy_mse", "entropy_mae", "entropy_ssim",
-    "dir_acc", "dir_iou", "ecr",
+    "dir_acc", "dir_iou", "ecr", "dir_acc_all",
 )
-"""The keys of :func:`evaluate_maps`, in the order of the paper's Table I."""
+"""The keys of :func:`evaluate_maps`, in the order of the paper's Table I (then the second
+reading of direction accuracy, over all cells: :func:`direction_accuracy_all`)."""
+
+MOTION_THRESHOLD = 0.05
+"""Normalised flow at or above which a predicted cell has motion (the MoD's ``valid``)."""
 
 
 # ---------------------------------------------------------------------- input handling
@@ -314,6 +318,47 @@ def direction_accuracy(pred_dir, gt_dir, gt_valid, *, mask=None, bins: int = DEF
     return _reduce(_masked_mean((p == g).astype(np.float64), cells), per_sample)
 
 
+def direction_accuracy_all(pred_dir, pred_flow, gt_dir, gt_valid, *, mask=None,
+                           bins: int = DEFAULT_BINS, flow_threshold: float = MOTION_THRESHOLD,
+                           per_sample: bool = False):
+    """Direction accuracy over **all** cells of the scope, "no motion" being a class of its own.
+
+    A cell's GT class is its dominant direction bin where ``gt_valid``, else "no motion"; the
+    predicted class is the predicted direction's bin where the predicted normalised flow is
+    at least ``flow_threshold`` (the predicted MoD's ``valid``), else "no motion". The score
+    is the share of cells whose two classes agree. This is the likely reading of the paper's
+    Table I (its Mean-MoD scores 0.69–0.73, which the motion-cells reading of
+    :func:`direction_accuracy` does not give on our data); on sparse ground truth it is
+    dominated by the empty cells, so both readings are reported.
+
+    Parameters
+    ----------
+    pred_dir, gt_dir : array_like, shape (2, H, W) or (K, 2, H, W)
+    pred_flow : array_like, shape (H, W) or (K, H, W)
+        Predicted normalised flow.
+    gt_valid : array_like of bool, shape (H, W) or (K, H, W)
+    mask : array_like of bool, optional
+        The local scope; ``None`` = global.
+    bins, flow_threshold, per_sample
+        As above; ``flow_threshold`` in [0, 1).
+
+    Returns
+    -------
+    float or ndarray of shape (K,)
+    """
+    if not (0 <= float(flow_threshold) < 1):
+        raise InvalidArgumentError(f"flow_threshold must be in [0, 1), got {flow_threshold!r}")
+    p = direction_classes(pred_dir, bins=bins)
+    g = direction_classes(gt_dir, bins=bins)
+    _same_shape(p, g, "pred and gt directions")
+    f = _as_maps(pred_flow, "pred_flow")
+    _same_shape(f, p, "pred_flow and directions")
+    p = np.where(f >= float(flow_threshold), p, -1)
+    g = np.where(_as_mask(gt_valid, p.shape, "gt_valid"), g, -1)
+    cells = _scope(p.shape, mask)
+    return _reduce(_masked_mean((p == g).astype(np.float64), cells), per_sample)
+
+
 def direction_miou(pred_dir, gt_dir, gt_valid, *, mask=None, bins: int = DEFAULT_BINS,
                    per_sample: bool = False):
     """Mean intersection over union of the direction classes over the evaluated cells.
@@ -434,8 +479,8 @@ def evaluate_maps(pred: Mapping, gt: Mapping, *, mask=None, scale: float = 1.0,
     -------
     dict
         ``flow_mse, flow_mae, flow_ssim, entropy_mse, entropy_mae, entropy_ssim, dir_acc,
-        dir_iou, ecr`` (:data:`METRIC_NAMES`); each the mean over samples of the per-sample
-        value (samples without evaluated cells skipped), ``NaN`` where not available.
+        dir_iou, ecr, dir_acc_all`` (:data:`METRIC_NAMES`); each the mean over samples of the
+        per-sample value (samples without evaluated cells skipped), ``NaN`` where not available.
     """
     for name, d, keys in (("pred", pred, ("flow", "entropy", "direction")),
                           ("gt", gt, ("flow", "entropy", "direction", "valid"))):
@@ -454,6 +499,9 @@ def evaluate_maps(pred: Mapping, gt: Mapping, *, mask=None, scale: float = 1.0,
     out["dir_iou"] = direction_miou(*args, mask=mask, bins=bins, per_sample=per_sample)
     out["ecr"] = ecr(pred["entropy"], *args, mask=mask, predicted=pred.get("predicted"),
                      per_sample=per_sample)
+    out["dir_acc_all"] = direction_accuracy_all(pred["direction"], pred["flow"], gt["direction"],
+                                                gt["valid"], mask=mask, bins=bins,
+                                                per_sample=per_sample)
     return out
 
 

@@ -110,6 +110,20 @@ class ModelConfig:
         the map (world-frame tokens are laid out like the map, so each cell sees the evidence
         of its own region directly; the transformer and decoder add the rest). Not in the
         paper.
+    global_maps : int
+        ``K``: add a clip-weighted mix of ``K`` learned site-wide correction maps to every
+        head's pre-activation (0: off). Their weights come from the transformer's pose token
+        (which attends over all tokens) and the mean patch token. The conv decoder corrects
+        each region from nearby tokens; a flow's *sense* seen in one corridor must change the
+        whole circulation loop, far from any token that saw it, and K maps learnt per site
+        carry that reach in one step. Not in the paper.
+    direction_bins : int
+        0: the direction head regresses ``(cos, sin)`` (the paper). ``B`` ≥ 2: it classifies
+        the cell's dominant direction over the ``B`` bins of the MoD (logits, trained with a
+        cross-entropy on motion cells; needs ``gate``), and the predicted direction is the
+        centre of the most likely bin. Direction accuracy scores that bin; a regressed
+        ``(cos, sin)`` is the *mean* vector, whose angle in a cell with two opposite flows
+        is nearly random. Not in the paper.
     """
 
     map_shape: tuple[int, int]
@@ -131,6 +145,8 @@ class ModelConfig:
     prior: bool = False
     gate: bool = False
     token_skip: bool = False
+    global_maps: int = 0
+    direction_bins: int = 0
 
     def __post_init__(self) -> None:
         try:
@@ -189,6 +205,16 @@ class ModelConfig:
             raise ConfigError(
                 f"model config: pose_scale must be a finite length > 0 m, got {self.pose_scale!r}"
             )
+        if not (_is_int(self.global_maps) and self.global_maps >= 0):
+            raise ConfigError(f"model config: global_maps must be an integer >= 0, got "
+                              f"{self.global_maps!r}")
+        if not (_is_int(self.direction_bins) and (self.direction_bins == 0
+                                                   or self.direction_bins >= 2)):
+            raise ConfigError(f"model config: direction_bins must be 0 or an integer >= 2, got "
+                              f"{self.direction_bins!r}")
+        if self.direction_bins and not self.gate:
+            raise ConfigError("model config: direction_bins needs gate=True (its loss is the "
+                              "gated loss's)")
         if not isinstance(self.pos_embed, bool):
             raise ConfigError(f"model config: pos_embed must be a bool, got {self.pos_embed!r}")
         object.__setattr__(self, "map_shape", shape)
@@ -229,7 +255,8 @@ class ModelConfig:
             P 64, decoder (32, 16, 8), sized to train on a 2-core CPU in minutes.
             ``"world"``: the world-frame encoders' tokens (``detections``, ``egoflow``: g 16,
             D 16) projected to a width of 64 (4 heads, FF 256, dropout 0.1), P 64, decoder
-            (32, 16, 8), on top of the prior with the motion gate. ``paper`` and ``cpu`` keep
+            (32, 16, 8), on top of the prior with the motion gate, 16 site-wide correction
+            maps and the direction classified over the 8 bins. ``paper`` and ``cpu`` keep
             the paper's transformer (2 layers, 8 heads, FF 512, dropout 0.2); all the paper's
             pose MLP.
         map_shape : (int, int), optional
@@ -268,6 +295,8 @@ class ModelConfig:
                 "prior": True,
                 "gate": True,
                 "token_skip": True,
+                "global_maps": 16,
+                "direction_bins": 8,
             },
         }
         if name not in presets:
@@ -300,7 +329,8 @@ class ModelConfig:
         """
         d = asdict(self)
         for key, default in (("embed_dim", None), ("prior", False), ("gate", False),
-                             ("token_skip", False)):
+                             ("token_skip", False), ("global_maps", 0),
+                             ("direction_bins", 0)):
             if d[key] == default:
                 del d[key]
         for key in ("map_shape", "pose_center", "decoder_channels"):
@@ -478,20 +508,38 @@ class EgoMoD(nn.Module):
             c_in += c.token_dim
         self.flow_head = _Head(c_in, 1)
         self.entropy_head = _Head(c_in, 1)
-        self.direction_head = _Head(c_in, 2)
+        self.direction_head = _Head(c_in, c.direction_bins or 2)
         self.motion_head = _Head(c_in, 1) if c.gate else None
+        if c.global_maps:
+            h, w = c.map_shape
+            k = c.global_maps
+            # K coefficients from [pose token, mean patch]; maps start at zero (the model
+            # starts at the prior), the coefficient net at random so the maps get gradients.
+            self.global_coef = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU(), nn.Linear(d, k))
+            # ... plus a linear read of the raw token grid: a rank-K linear correction of the
+            # prior from where and which way the robot saw people move (learns in few steps)
+            self.global_linear = nn.Linear(c.num_tokens * c.token_dim, k)
+            self.global_bank = nn.Parameter(torch.zeros(k, self._head_channels(), h, w))
+        else:
+            self.global_coef, self.global_bank = None, None
         if c.prior:
             h, w = c.map_shape
             # The prior, as the pre-activation values the heads add to (set_prior fills them).
             self.register_buffer("prior_flow", torch.zeros(h, w))  # logit of flow (| motion)
             self.register_buffer("prior_entropy", torch.zeros(h, w))  # logit of entropy
-            self.register_buffer("prior_direction", torch.zeros(2, h, w))  # atanh of (cos, sin)
+            # atanh of (cos, sin), or the log-probabilities of the bins (direction_bins)
+            self.register_buffer("prior_direction", torch.zeros(c.direction_bins or 2, h, w))
             self.register_buffer("prior_motion", torch.zeros(h, w))  # logit of P(motion)
             for head in (self.flow_head, self.entropy_head, self.direction_head,
                          self.motion_head):
                 if head is not None:  # start at the prior (tiny weights: no dead gradients)
                     nn.init.normal_(head.out.weight, std=1e-3)
                     nn.init.zeros_(head.out.bias)
+
+    def _head_channels(self) -> int:
+        """Pre-activation channels of the heads: flow 1, entropy 1, direction 2 (+ motion 1)."""
+        c = self.config
+        return 2 + (c.direction_bins or 2) + (1 if c.gate else 0)
 
     @torch.no_grad()
     def set_prior(self, *, flow, entropy, direction, motion=None) -> None:
@@ -504,8 +552,9 @@ class EgoMoD(nn.Module):
             the training samples with motion in the cell), else the mean flow.
         entropy : array_like, shape (H, W)
             Normalised entropy in [0, 1] (given motion when gated).
-        direction : array_like, shape (2, H, W)
-            Mean ``(cos, sin)`` (a vector of length ≤ 1; its length says how consistent).
+        direction : array_like, shape (2, H, W), or (B, H, W) with ``config.direction_bins``
+            Mean ``(cos, sin)`` (a vector of length ≤ 1; its length says how consistent), or
+            the probability of each bin being the cell's dominant direction (sums to 1).
         motion : array_like, shape (H, W), optional
             P(motion) per cell (``config.gate``: required).
         """
@@ -525,8 +574,12 @@ class EgoMoD(nn.Module):
         eps = 1e-3
         self.prior_flow.copy_(torch.logit(t(flow, (h, w), "flow").clamp(eps, 1 - eps)))
         self.prior_entropy.copy_(torch.logit(t(entropy, (h, w), "entropy").clamp(eps, 1 - eps)))
-        self.prior_direction.copy_(torch.atanh(t(direction, (2, h, w), "direction")
-                                               .clamp(-0.95, 0.95)))
+        if c.direction_bins:
+            p = t(direction, (c.direction_bins, h, w), "direction")
+            self.prior_direction.copy_(torch.log(p.clamp(eps, 1.0)))
+        else:
+            self.prior_direction.copy_(torch.atanh(t(direction, (2, h, w), "direction")
+                                                   .clamp(-0.95, 0.95)))
         if c.gate:
             if motion is None:
                 raise InvalidArgumentError("set_prior: a gated model needs the motion prior")
@@ -615,6 +668,11 @@ class EgoMoD(nn.Module):
         seq = torch.cat([z_pose.unsqueeze(1), patches], dim=1)  # (B, 1+N, D)
         seq = self.transformer(seq)  # (B, 1+N, D)
         patches = seq[:, 1:]  # (B, N, D): the pose token is discarded (paper §IV)
+        glob = None
+        if self.global_coef is not None:  # (B, K) weights of the site-wide maps
+            coef = (self.global_coef(torch.cat([seq[:, 0], patches.mean(dim=1)], dim=1))
+                    + self.global_linear(tokens.reshape(b, -1)))  # (B, K)
+            glob = torch.einsum("bk,kchw->bchw", coef, self.global_bank)  # (B, 4|5, H, W)
 
         x = self.proj(patches)  # (B, N, P)
         x = x.transpose(1, 2).reshape(b, c.proj_dim, c.token_grid, c.token_grid)  # (B, P, g, g)
@@ -627,12 +685,23 @@ class EgoMoD(nn.Module):
         f = self.flow_head(x).squeeze(1)  # (B, H, W) pre-activation
         e = self.entropy_head(x).squeeze(1)  # (B, H, W)
         d = self.direction_head(x)  # (B, 2, H, W)
+        nd = c.direction_bins or 2
+        if glob is not None:
+            f, e, d = f + glob[:, 0], e + glob[:, 1], d + glob[:, 2:2 + nd]
         if c.prior:
             f, e, d = f + self.prior_flow, e + self.prior_entropy, d + self.prior_direction
-        out = {"entropy": torch.sigmoid(e), "direction": torch.tanh(d)}
+        out = {"entropy": torch.sigmoid(e)}
+        if c.direction_bins:
+            out["direction_logits"] = d  # (B, nb, H, W)
+            angle = d.argmax(dim=1).to(d.dtype) * (2 * math.pi / c.direction_bins)
+            out["direction"] = torch.stack([torch.cos(angle), torch.sin(angle)], dim=1)
+        else:
+            out["direction"] = torch.tanh(d)
         flow = torch.sigmoid(f)  # (B, H, W)
         if self.motion_head is not None:
             m = self.motion_head(x).squeeze(1)  # (B, H, W)
+            if glob is not None:
+                m = m + glob[:, 2 + nd]
             if c.prior:
                 m = m + self.prior_motion
             out["motion"] = torch.sigmoid(m)

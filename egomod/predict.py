@@ -125,6 +125,33 @@ def read_frames_dir(path: str | os.PathLike, n: int = 8) -> np.ndarray:
     return np.stack(out)
 
 
+def mod_from_normalised(maps: dict, *, grid: GridSpec, normalisation: dict, bins: int,
+                        valid_threshold: float = 0.05, metadata: dict | None = None
+                        ) -> MapOfDynamics:
+    """A :class:`~egomod.mod.MapOfDynamics` from normalised maps (a network's or Mean-MoD's).
+
+    Parameters
+    ----------
+    maps : dict
+        ``flow``, ``entropy`` (H, W) in [0, 1] and ``direction`` (2, H, W) (cos, sin).
+    normalisation : dict
+        ``flow_scale`` [people/cell per horizon] and ``entropy_scale`` [nats] (a dataset's
+        or checkpoint's ``normalisation`` for one horizon).
+    valid_threshold : float
+        Cells with normalised flow below it carry no motion (direction and entropy zeroed).
+    """
+    flow_n = np.asarray(maps["flow"], dtype=np.float64)
+    valid = flow_n >= valid_threshold
+    direction = np.moveaxis(np.asarray(maps["direction"], dtype=np.float64), 0, -1)  # (H, W, 2)
+    return MapOfDynamics.from_maps(
+        grid=grid,
+        flow=flow_n * float(normalisation["flow_scale"]),
+        direction=np.where(valid[..., None], direction, 0.0),
+        entropy=np.where(valid, np.asarray(maps["entropy"], dtype=np.float64)
+                         * float(normalisation["entropy_scale"]), 0.0),
+        valid=valid, bins=bins, metadata=dict(metadata or {}))
+
+
 class Predictor:
     """A checkpoint's encoder + network, ready to predict MoDs.
 
@@ -154,6 +181,17 @@ class Predictor:
         from egomod.train import load_checkpoint
 
         return cls(load_checkpoint(path, grid=grid), source=str(path))
+
+    def check_on_site(self, pose, *, where: str = "pose") -> None:
+        """Refuse a pose whose (x, y) lies outside the checkpoint's site grid: the model
+        has never seen the robot there, and its prediction would be the prior's guess."""
+        p = check_pose(pose, where=where)
+        x0, y0, x1, y1 = self.grid.bounds
+        if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+            site = self.checkpoint.get("site") or "the checkpoint's site"
+            raise InvalidArgumentError(
+                f"{where} ({p[0]:g}, {p[1]:g}) m lies outside {site} (x {x0:g}..{x1:g}, "
+                f"y {y0:g}..{y1:g} m): this model predicts for that site only")
 
     def prepare(self, frames: np.ndarray) -> np.ndarray:
         """Validate a clip and resize it to the training camera's size (H, W)."""
@@ -211,6 +249,7 @@ class Predictor:
         given, are used instead of encoding the clip (e.g. cached features)."""
         torch = self._torch
         p = check_pose(pose)
+        self.check_on_site(p)
         if tokens is None:
             tokens = self.tokens(frames, pose, frame_poses=frame_poses, ego=ego)  # (N, D)
         tokens = np.asarray(tokens, dtype=np.float32)
@@ -225,17 +264,9 @@ class Predictor:
         if not (0 <= valid_threshold < 1):
             raise InvalidArgumentError(f"valid_threshold must be in [0, 1), got {valid_threshold}")
         raw = self.predict_maps(frames, pose, frame_poses=frame_poses, ego=ego, tokens=tokens)
-        norm = self.checkpoint["normalisation"]
-        flow_n = raw["flow"].astype(np.float64)
-        valid = flow_n >= valid_threshold
-        direction = np.moveaxis(raw["direction"].astype(np.float64), 0, -1)  # (H, W, 2)
-        return MapOfDynamics.from_maps(
-            grid=self.grid,
-            flow=flow_n * norm["flow_scale"],
-            direction=np.where(valid[..., None], direction, 0.0),
-            entropy=np.where(valid, raw["entropy"] * norm["entropy_scale"], 0.0),
-            valid=valid,
-            bins=self.bins,
+        return mod_from_normalised(
+            raw, grid=self.grid, normalisation=self.checkpoint["normalisation"],
+            bins=self.bins, valid_threshold=valid_threshold,
             metadata={
                 "source": "egomod prediction",
                 "checkpoint": self.source,

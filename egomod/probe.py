@@ -39,9 +39,10 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED)
 
     Returns
     -------
-    ndarray of float64, shape (K, 3)
-        Per clip ``(v_x, v_y, n)``: the mean velocity [m/s] over the (walker, frame) pairs in
-        view during the clip, and their number ``n`` (``v`` is NaN when ``n = 0``).
+    ndarray of float64, shape (K, 4)
+        Per clip ``(v_x, v_y, n, people)``: the mean velocity [m/s] over the (walker, frame)
+        pairs in view during the clip, their number ``n`` (``v`` is NaN when ``n = 0``) and
+        the number of different people in view at some frame (walking or not).
     """
     import yaml
 
@@ -67,11 +68,11 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED)
     walls, _, _ = walls_and_solids(site.geometry)
     sh = dataset.load_shard(scene, ["frame_poses", "t_end"])
     n, nf = cfg.clip_duration_s, cfg.clip_frames
-    out = np.full((len(sh["t_end"]), 3), np.nan)
+    out = np.full((len(sh["t_end"]), 4), np.nan)
     times = data[:, 0]
     for k, (t_end, poses) in enumerate(zip(sh["t_end"], sh["frame_poses"], strict=True)):
         t_frames = t_end - n + n * (np.arange(nf) + 1) / nf
-        vel = []
+        vel, people = [], set()
         for t, pose in zip(t_frames, poses, strict=True):
             rows = data[np.abs(times - t) < traj.record_dt / 2 + 1e-9]
             if not len(rows):
@@ -80,10 +81,11 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED)
                               float(yaw_from_pose(pose)), hfov=camera.hfov_rad,
                               max_range=camera.max_range_m)
             seen = cam.sees(rows[:, 2:4], walls)
+            people.update(rows[seen, 1].astype(int).tolist())
             v = rows[seen, 4:6]
             vel.append(v[np.hypot(v[:, 0], v[:, 1]) > min_speed])
         v = np.concatenate(vel) if vel else np.zeros((0, 2))
-        out[k, 2] = len(v)
+        out[k, 2], out[k, 3] = len(v), len(people)
         if len(v):
             out[k, :2] = v.mean(axis=0)
     return out

@@ -70,7 +70,9 @@ class TrainConfig:
         AdamW's ε (PyTorch's default 1e-8).
     seed : int
     patch_dropout, feature_noise, feature_dropout, pose_translation_m, pose_yaw_deg : float
-        The augmentations (0 switches one off).
+        The augmentations (0 switches one off). ``patch_dropout`` defaults to 0.2, and to 0
+        for ``world`` (its tokens are sparse: most clips see one or two people, and dropping
+        the patch that saw them leaves nothing to read).
     """
 
     horizon_s: float = 10.0
@@ -85,7 +87,7 @@ class TrainConfig:
     lr_power: float = 1.0
     adam_eps: float = 1e-8
     seed: int = 0
-    patch_dropout: float = 0.2
+    patch_dropout: float | None = None
     feature_noise: float = 0.1
     feature_dropout: float = 0.01
     pose_translation_m: float = 0.2
@@ -101,6 +103,9 @@ class TrainConfig:
             object.__setattr__(self, "encoder", {"name": "detections" if self.preset == "world"
                                                  else "flowstats"})
         object.__setattr__(self, "encoder", dict(self.encoder))
+        if self.patch_dropout is None:  # world tokens are sparse: a dropped patch may be
+            # the only one that saw anybody
+            object.__setattr__(self, "patch_dropout", 0.0 if self.preset == "world" else 0.2)
         if self.epochs is None:
             object.__setattr__(self, "epochs", {"paper": 50, "cpu": 40, "world": 20}[self.preset])
         if self.lr is None:
@@ -369,13 +374,16 @@ def _site_encoder(enc: dict, ds) -> dict:
     return enc
 
 
-def fit_prior(data: TrainingData, idx, *, gated: bool) -> dict:
+def fit_prior(data: TrainingData, idx, *, gated: bool, direction_bins: int = 0) -> dict:
     """The per-cell prior of a ``prior`` model from the samples ``idx`` (the train scenes).
 
     Gated: ``motion`` = the share of samples with motion in the cell, and ``flow``,
     ``entropy``, ``direction`` their means over those samples (given motion; cells that never
     see motion get the mean over all motion cells). Ungated: the plain means (Mean-MoD).
-    Either way the model's expected flow starts at the Mean-MoD flow.
+    Either way the model's expected flow starts at the Mean-MoD flow. With
+    ``direction_bins`` B, ``direction`` is instead (B, H, W): per cell the share of its motion
+    samples whose dominant direction falls in each bin, add-one smoothed (uniform where the
+    cell never sees motion).
     """
     idx = np.asarray(idx)
     h, w = data.flow.shape[1:]
@@ -403,6 +411,17 @@ def fit_prior(data: TrainingData, idx, *, gated: bool) -> dict:
     out["direction"] = np.divide(sums["direction"], n, out=np.zeros((2, h, w)),
                                  where=seen[None])
     out["motion"] = n / k
+    if direction_bins:
+        from egomod.metrics import direction_classes
+
+        counts = np.ones((direction_bins, h, w))  # add-one smoothing
+        for s in range(0, len(idx), 256):
+            b = idx[s:s + 256]
+            cls = direction_classes(data.direction[b], bins=direction_bins)  # (k, H, W)
+            cls = np.where(data.valid[b], cls, -1)
+            for c in range(direction_bins):
+                counts[c] += (cls == c).sum(axis=0)
+        out["direction"] = counts / counts.sum(axis=0, keepdims=True)
     return out
 
 
@@ -491,7 +510,8 @@ def train(
         torch.manual_seed(config.seed)  # identical initial weights on every rank
         model = EgoMoD(model_cfg)
         if model_cfg.prior:  # the Mean-MoD of the train scenes: where the model starts
-            model.set_prior(**fit_prior(data, train_idx, gated=model_cfg.gate))
+            model.set_prior(**fit_prior(data, train_idx, gated=model_cfg.gate,
+                                        direction_bins=model_cfg.direction_bins))
         model = model.to(dist.device)
         opt = torch.optim.AdamW(model.parameters(), lr=config.lr, eps=config.adam_eps,
                                 weight_decay=config.weight_decay)

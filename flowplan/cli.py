@@ -3,6 +3,7 @@
 ::
 
     flowplan plan --start A --goal B                       # shipped office + its MoD
+    flowplan plan --start A --goal B --clip maps/office/clip_ccw.npz   # MoD from a clip
     flowplan plan --map hospital --start A --goal B --planner bitstar --both-directions
     flowplan plan --start 4.5,6 --goal 7.5,1.35 --weights w_up=2 --json
     flowplan places --map office
@@ -41,6 +42,8 @@ from flowplan.metrics import Route, endpoint_name, format_table, route_metrics
 from flowplan.planning import DEFAULT_TIME_BUDGET, PLANNERS, plan
 
 PROG = "flowplan"
+DEFAULT_CHECKPOINT = "egomod_world_10s.pt"
+"""The EgoMoD checkpoint a site ships (``--clip`` predicts with it unless told otherwise)."""
 
 
 class _ArgumentError(Exception):
@@ -63,6 +66,12 @@ def _parser() -> argparse.ArgumentParser:
             sp.add_argument("--mod", metavar="FILE.npz|none",
                             help="the Map of Dynamics (default: <site>/mod.npz if it exists; "
                                  "'none' plans without flow)")
+            sp.add_argument("--clip", type=Path, metavar="CLIP.npz",
+                            help="predict the MoD from this egocentric clip with EgoMoD "
+                                 f"(default checkpoint: <site>/{DEFAULT_CHECKPOINT}) and plan "
+                                 "on the prediction; instead of --mod")
+            sp.add_argument("--checkpoint", type=Path, metavar="CK.pt",
+                            help="the EgoMoD checkpoint --clip predicts with")
             sp.add_argument("--weights", nargs="+", default=[], metavar="KEY=VALUE",
                             help="cost weights, e.g. w_up=2 upstream=histogram; keys: "
                                  + ", ".join(CostWeights.known_keys()))
@@ -134,6 +143,16 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
     """``(costmap, MoD path or None, note)``; the note says when planning without flow."""
     weights = _parse_weights(args.weights)
     note = None
+    if args.clip is not None and args.mod is not None:
+        raise InvalidArgumentError("give --mod or --clip, not both (--clip predicts the MoD)")
+    if args.checkpoint is not None and args.clip is None:
+        raise InvalidArgumentError("--checkpoint is for --clip (the model that reads the clip)")
+    if args.clip is not None:
+        mod, ck = predict_from_clip(args.map, args.clip, args.checkpoint)
+        cm = Costmap.from_map(args.map, mod=mod, weights=weights,
+                              inflation_radius=args.inflation_radius,
+                              unknown_is_lethal=not args.unknown_free)
+        return cm, f"predicted from {_show(args.clip)} by {_show(ck)}", None
     if args.mod is not None and args.mod.lower() == "none":
         mod_path = None
         note = "planning without flow (--mod none)"
@@ -150,6 +169,29 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
                           inflation_radius=args.inflation_radius,
                           unknown_is_lethal=not args.unknown_free)
     return cm, (str(mod_path) if mod_path is not None else None), note
+
+
+def predict_from_clip(map_arg, clip: Path, checkpoint: Path | None):
+    """``(MoD, checkpoint path)``: EgoMoD's prediction from one clip file (``egomod predict``'s
+    ``.npz``: frames, pose, and for a world-frame encoder frame_poses and ego detections)."""
+    from egomod.predict import Predictor, read_clip
+
+    if checkpoint is None:
+        _, site = resolve_map_path(map_arg)
+        checkpoint = site / DEFAULT_CHECKPOINT if site is not None else None
+        if checkpoint is None or not checkpoint.is_file():
+            where = _show(checkpoint) if checkpoint is not None else "next to the map"
+            raise InvalidArgumentError(f"--clip: no EgoMoD checkpoint at {where}; give "
+                                       "--checkpoint CK.pt")
+    pred = Predictor.from_checkpoint(checkpoint)
+    data = read_clip(clip)
+    if data.get("pose") is None:
+        raise InvalidArgumentError(f"{_show(clip)}: the clip stores no pose (the robot's pose "
+                                   "at its end); 'egomod predict --pose' takes one")
+    extra = {k: data[k] for k in ("frame_poses", "ego") if k in data}
+    mod = pred.predict(data.get("frames"), data["pose"], **extra)
+    mod.metadata["input"] = str(clip)
+    return mod, checkpoint
 
 
 def _one_line(text: str) -> str:

@@ -39,6 +39,7 @@ def test_evaluate_writes_both_tables(tiny, tmp_path, capsys):
     assert "Table I" in text and "Table II" in text
     rows = list(csv.DictReader((out / "table1.csv").open()))
     assert len(rows) == 2 * 2 * 3  # horizons x scopes x methods
+    assert {r["scenes"] for r in rows} == {"1"}  # three scenes: one held out
     assert {r["method"] for r in rows} == {"Mean-MoD", "Local-StefMap", "EgoMoD (ours)"}
     j = json.loads((out / "table1.json").read_text())
     assert j["git_sha"] and j["test_scene"]
@@ -52,9 +53,13 @@ def test_evaluate_writes_both_tables(tiny, tmp_path, capsys):
     assert "Command: `egomod evaluate" in md and "| – |" in md
     t2 = json.loads((out / "table2.json").read_text())["rows"]
     assert [r["ablation"] for r in t2] == ["baseline", "vision: no_motion", "vision: motion",
-                                           "vision: static", "vision: OOD", "pose: random",
-                                           "pose: initial"]
+                                           "vision: other scene", "vision: static",
+                                           "vision: OOD", "pose: random", "pose: initial"]
     assert all(math.isfinite(r["flow_mae"]) for r in t2)
+    base = t2[0]
+    for r in t2[1:]:  # the change from the baseline is the difference of the two rows
+        assert r["flow_mse_delta"] == pytest.approx(r["flow_mse"] - base["flow_mse"])
+    assert base["flow_mse_delta"] == 0.0
     assert (out / "qualitative.png").read_bytes()[:4] == b"\x89PNG"
     assert "held-out test scene" in (out / "ood_statistics.md").read_text()
 

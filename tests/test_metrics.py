@@ -7,6 +7,7 @@ from egomod.errors import InvalidArgumentError
 from egomod.metrics import (
     METRIC_NAMES,
     direction_accuracy,
+    direction_accuracy_all,
     direction_classes,
     direction_miou,
     ecr,
@@ -313,3 +314,27 @@ def test_bad_input_is_named():
         direction_classes(np.zeros((3, 4, 4)))
     with pytest.raises(InvalidArgumentError, match="data_range"):
         ssim_map(P33, G33, data_range=-1)
+
+
+def test_direction_accuracy_over_all_cells_by_hand():
+    # 1 x 4 map: GT motion east in cells 0 and 1, none in 2 and 3
+    gt_dir = _dirs([[0, 0, np.nan, np.nan]])
+    gt_valid = np.array([[True, True, False, False]])
+    # prediction: east (flow 0.5), north (flow 0.5), east with flow 0.01 (below 0.05: no
+    # motion), east with flow 0.2 (motion where there is none)
+    pred_dir = _dirs([[0, 90, 0, 0]])
+    flow = np.array([[0.5, 0.5, 0.01, 0.2]])
+    # cells: hit, wrong bin, both "no motion" (hit), motion vs none (miss) -> 2 / 4
+    assert direction_accuracy_all(pred_dir, flow, gt_dir, gt_valid) == pytest.approx(0.5)
+    # over motion cells only: 1 / 2
+    assert direction_accuracy(pred_dir, gt_dir, gt_valid) == pytest.approx(0.5)
+    # the local scope restricts the cells: cells 2 and 3 -> 1 / 2; cell 0 alone -> 1
+    mask = np.array([[False, False, True, True]])
+    assert direction_accuracy_all(pred_dir, flow, gt_dir, gt_valid, mask=mask) == 0.5
+    mask = np.array([[True, False, False, False]])
+    assert direction_accuracy_all(pred_dir, flow, gt_dir, gt_valid, mask=mask) == 1.0
+    # an all-zero prediction is right exactly on the empty cells
+    assert direction_accuracy_all(np.zeros_like(pred_dir), np.zeros_like(flow), gt_dir,
+                                  gt_valid) == 0.5
+    with pytest.raises(InvalidArgumentError, match="flow_threshold"):
+        direction_accuracy_all(pred_dir, flow, gt_dir, gt_valid, flow_threshold=1.5)

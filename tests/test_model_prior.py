@@ -19,37 +19,88 @@ def world(**kw) -> EgoMoD:
     return EgoMoD(ModelConfig.preset("world", map_shape=SHAPE, token_grid=4, **kw))
 
 
-def prior_maps(rng):
+def prior_maps(rng, bins: int = 0):
     h, w = SHAPE
     ang = rng.uniform(-np.pi, np.pi, (h, w))
+    if bins:  # a clear winner per cell: bin (i + j) % bins at 0.6, the rest share 0.4
+        win = (np.arange(h)[:, None] + np.arange(w)[None]) % bins
+        direction = np.full((bins, h, w), 0.4 / (bins - 1))
+        np.put_along_axis(direction, win[None], 0.6, axis=0)
+    else:
+        direction = 0.8 * np.stack([np.cos(ang), np.sin(ang)])
     return {"flow": rng.uniform(0.1, 0.9, (h, w)), "entropy": rng.uniform(0.1, 0.9, (h, w)),
-            "direction": 0.8 * np.stack([np.cos(ang), np.sin(ang)]),
-            "motion": rng.uniform(0.05, 0.6, (h, w))}
+            "direction": direction, "motion": rng.uniform(0.05, 0.6, (h, w))}
 
 
-def test_an_untrained_prior_model_predicts_its_prior():
-    m = world()
-    p = prior_maps(np.random.default_rng(1))
+@pytest.mark.parametrize("bins", [8, 0])
+def test_an_untrained_prior_model_predicts_its_prior(bins):
+    kw = {} if bins else {"direction_bins": 0, "global_maps": 0}
+    m = world(**kw)
+    p = prior_maps(np.random.default_rng(1), bins)
     m.set_prior(**p)
     m.eval()
     with torch.no_grad():
         out = m(torch.randn(3, 16, 16), torch.randn(3, 7))
-    assert set(out) == {"flow", "entropy", "direction", "motion", "flow_given_motion"}
-    # the heads start (almost) at zero: the output is the prior, expected flow = P · flow
+    assert set(out) == {"flow", "entropy", "direction", "motion", "flow_given_motion"} | (
+        {"direction_logits"} if bins else set())
+    # the heads and the site-wide maps start (almost) at zero: the output is the prior,
+    # whatever the tokens; expected flow = P · flow
     np.testing.assert_allclose(out["motion"][0].numpy(), p["motion"], atol=0.02)
     np.testing.assert_allclose(out["flow_given_motion"][1].numpy(), p["flow"], atol=0.02)
     np.testing.assert_allclose(out["flow"][2].numpy(), p["motion"] * p["flow"], atol=0.02)
-    np.testing.assert_allclose(out["direction"][0].numpy(), p["direction"], atol=0.02)
     np.testing.assert_allclose(out["entropy"][0].numpy(), p["entropy"], atol=0.02)
+    if bins:  # the centre of the most likely bin
+        a = p["direction"].argmax(axis=0) * (2 * np.pi / bins)
+        expect = np.stack([np.cos(a), np.sin(a)])
+    else:
+        expect = p["direction"]
+    np.testing.assert_allclose(out["direction"][0].numpy(), expect, atol=0.02)
     # the prior lives in the state dict: a checkpoint carries it
-    m2 = world()
+    m2 = world(**kw)
     m2.load_state_dict(m.state_dict())
     assert torch.equal(m2.prior_motion, m.prior_motion)
+    assert torch.equal(m2.prior_direction, m.prior_direction)
+
+
+def test_the_site_wide_maps_carry_one_token_to_the_whole_map():
+    # one token far from a cell changes that cell only through the site-wide maps
+    m = world()
+    m.set_prior(**prior_maps(np.random.default_rng(4), 8))
+    with torch.no_grad():
+        m.global_bank.normal_()
+    m.eval()
+    tok = torch.zeros(2, 16, 16)
+    tok[1, 0, 0] = 3.0  # a detection in the first token (a corner of the map)
+    with torch.no_grad():
+        out = m(tok, torch.zeros(2, 7) + torch.tensor([0, 0, 0, 0, 0, 0, 1.0]))
+    far = (slice(SHAPE[0] - 3, None), slice(SHAPE[1] - 3, None))  # the opposite corner
+    diff = (out["direction_logits"][1] - out["direction_logits"][0])[:, far[0], far[1]]
+    assert diff.abs().max() > 1e-3
+    with torch.no_grad():
+        m.global_bank.zero_()
+        out0 = m(tok, torch.zeros(2, 7) + torch.tensor([0, 0, 0, 0, 0, 0, 1.0]))
+    assert out0["direction_logits"].shape == (2, 8, *SHAPE)
+
+
+def test_direction_bin_loss_by_hand():
+    from egomod.losses import direction_bin_loss
+
+    logits = torch.zeros(1, 4, 1, 2)
+    logits[0, 1, 0, 0] = 2.0  # cell 0 favours bin 1 (north)
+    # (1, 2, 1, 2): the cos row, the sin row; cell 0 north (0, 1), cell 1 east (1, 0)
+    target = torch.stack([torch.tensor([[0.0, 1.0]]), torch.tensor([[1.0, 0.0]])])[None]
+    w = torch.tensor([[[5.0, 0.0]]])  # only cell 0 has motion (weight w_valid = 5)
+    ce0 = -np.log(np.exp(2.0) / (np.exp(2.0) + 3))  # cell 0's GT bin: 1 (angle π/2, 4 bins)
+    expect = 5.0 * ce0 / 2  # summed weighted CE over the B·H·W = 2 cells
+    assert float(direction_bin_loss(logits, target, w)) == pytest.approx(expect, rel=1e-6)
 
 
 def test_set_prior_checks_its_maps():
     m = world()
-    p = prior_maps(np.random.default_rng(2))
+    p = prior_maps(np.random.default_rng(2), 8)
+    with pytest.raises(InvalidArgumentError, match=r"direction must be finite with shape "
+                       r"\(8, 20, 12\)"):
+        m.set_prior(**prior_maps(np.random.default_rng(2)))  # (cos, sin) for a bins model
     with pytest.raises(InvalidArgumentError, match="needs the motion prior"):
         m.set_prior(**{k: v for k, v in p.items() if k != "motion"})
     with pytest.raises(InvalidArgumentError, match="flow must be finite with shape"):
@@ -108,6 +159,10 @@ def test_fit_prior_by_hand():
     assert p["flow"][0, 0] == pytest.approx(0.4)  # the mean over the two samples with motion
     assert p["flow"][1, 2] == pytest.approx(0.4)  # never moving: the motion cells' mean
     np.testing.assert_allclose(p["direction"][:, 0, 0], [0.5, 0.5])
+    # over 4 bins: cell (0, 0) saw east once and north once, add-one smoothed -> 2/6 each
+    pb = fit_prior(data, np.arange(k), gated=True, direction_bins=4)
+    np.testing.assert_allclose(pb["direction"][:, 0, 0], [2 / 6, 2 / 6, 1 / 6, 1 / 6])
+    np.testing.assert_allclose(pb["direction"][:, 1, 1], [0.25] * 4)  # never moving: uniform
     plain = fit_prior(data, np.arange(k), gated=False)
     assert plain["flow"][0, 0] == pytest.approx(0.2)  # Mean-MoD: (0.2 + 0.6) / 4
     # gated: motion x flow given motion is the Mean-MoD flow
@@ -124,3 +179,14 @@ def test_the_token_skip_hands_each_cell_its_own_region():
         a, b = m(tok, torch.zeros(1, 7)), m(tok2, torch.zeros(1, 7))
     diff = (a["flow"] - b["flow"]).abs()[0]
     assert diff[:5, :3].mean() > diff[-5:, -3:].mean()  # the change starts where its token is
+
+
+def test_bad_world_options_are_one_line_config_errors():
+    from egomod.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="direction_bins needs gate=True"):
+        ModelConfig.preset("cpu", map_shape=SHAPE, direction_bins=8)
+    with pytest.raises(ConfigError, match="direction_bins must be 0 or an integer >= 2"):
+        ModelConfig.preset("world", map_shape=SHAPE, direction_bins=1)
+    with pytest.raises(ConfigError, match="global_maps must be an integer >= 0"):
+        ModelConfig.preset("world", map_shape=SHAPE, global_maps=-1)

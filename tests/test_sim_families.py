@@ -18,6 +18,7 @@ from egomod.sim.families import (
     generate_family,
     load_flow_template,
     parse_flow_template,
+    reverse_scene,
     write_family,
 )
 from egomod.sim.scene import load_scene
@@ -191,3 +192,24 @@ def test_a_family_uses_the_people_it_draws(office):
     lo, hi = office.people
     assert lo <= people[0] and people[-1] <= hi + 2
     assert people[len(people) // 2] >= (lo + hi) / 2 - 2  # not squeezed by element bounds
+
+
+def test_the_reversed_twin_walks_every_loop_the_other_way_and_loads(office, tmp_path):
+    for s in generate_family(office, count=6, seed=3):
+        data = yaml.safe_load(s.text)
+        twin = reverse_scene(data)
+        for g, t in zip(data["groups"], twin["groups"], strict=True):
+            kind = g.get("journey", {}).get("kind")
+            if kind in ("loop", "path"):
+                assert t["journey"]["steps"] == list(reversed(g["journey"]["steps"]))
+            else:  # waits, back-and-forth, standing people stay as they are
+                assert t == g
+        # twice reversed is the scene itself (up to the description), and the input is intact
+        back = reverse_scene(twin)
+        assert [g["journey"] for g in back["groups"] if "journey" in g] == [
+            g["journey"] for g in data["groups"] if "journey" in g]
+        assert yaml.safe_load(s.text) == data
+        path = tmp_path / f"{s.name}_reversed.yaml"
+        path.write_text(yaml.safe_dump(twin, sort_keys=False))
+        site = Site.load("office")
+        load_scene(path, places=site.places, geometry=site.geometry)  # a valid office scene

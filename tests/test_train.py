@@ -220,6 +220,18 @@ def test_predict_from_checkpoint(trained, tiny_data, tmp_path):
         pred.predict(sh["frames"][0].astype(np.float32), sh["poses"][0])
     with pytest.raises(InvalidArgumentError, match="not a unit quaternion"):
         check_pose([0, 0, 0, 0, 0, 0.5, 0.5])
+    x0, y0, x1, y1 = pred.grid.bounds
+    off = np.array([x1 + 5.0, (y0 + y1) / 2, 0, 0, 0, 0, 1])
+    with pytest.raises(InvalidArgumentError, match=r"lies outside office \(x "):
+        pred.predict(sh["frames"][0], off)
+    # the CLI says it in one line and exits 2
+    clip = tmp_path / "off.npz"
+    np.savez(clip, frames=sh["frames"][0], pose=off)
+    r = subprocess.run([sys.executable, "-m", "egomod.cli", "predict", "--checkpoint",
+                        str(trained / "best.pt"), "--clip", str(clip), "--out",
+                        str(tmp_path / "m.npz")], capture_output=True, text=True)
+    assert r.returncode == 2 and "lies outside office" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "m.npz").exists()
 
 
 def test_augment_perturbs_within_bounds():

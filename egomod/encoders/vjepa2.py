@@ -212,6 +212,17 @@ def _check_local_dir(model_dir: str | os.PathLike) -> Path:
     return path
 
 
+def _vjepa2_model_class():
+    """``transformers.VJEPA2Model``, or a one-line error naming the extra to install."""
+    try:
+        from transformers import VJEPA2Model
+    except ImportError as exc:
+        raise ConfigError(
+            "the vjepa2 encoder needs the 'transformers' package (>= 4.53), which is not "
+            f"installed ({exc}); install it with: pip install -e \".[vjepa2]\"") from None
+    return VJEPA2Model
+
+
 class VJEPA2Encoder(VideoEncoder):
     """The paper's frozen V-JEPA 2 backbone (``transformers.VJEPA2Model``), from a local folder.
 
@@ -263,8 +274,7 @@ class VJEPA2Encoder(VideoEncoder):
             raise CheckpointError(
                 f"{path}: weights fingerprint {actual} differs from {fingerprint}, the one "
                 "this encoder config was made with (another checkpoint in that folder?)")
-        from transformers import VJEPA2Model
-
+        VJEPA2Model = _vjepa2_model_class()
         try:
             model = VJEPA2Model.from_pretrained(str(path), local_files_only=True)
         except (OSError, ValueError, RuntimeError) as exc:

@@ -750,3 +750,32 @@ def scene_files(directory: str | os.PathLike) -> list[Path]:
     if not files:
         raise ConfigError(f"{d}: holds no scene files (*.yaml)")
     return files
+
+
+def reverse_scene(data: dict) -> dict:
+    """The circulation-reversed twin of a scene (a parsed scene YAML mapping).
+
+    Every ``loop`` and ``path`` journey walks its steps in the opposite order (a path's
+    explicit ``spawn`` moves to its new first point); back-and-forth journeys, queues, waits
+    and standing people stay. For a family scene that is the same scene with every loop and
+    path in the other sense: what a model that reads the clip must tell apart.
+    """
+    import copy
+
+    out = copy.deepcopy(data)
+    for g in out.get("groups", []):
+        j = g.get("journey", {})
+        if j.get("kind") in ("loop", "path"):
+            j["steps"] = list(reversed(j["steps"]))
+            if j["kind"] == "path" and "spawn" in g:
+                first = j["steps"][0]
+                if isinstance(first, dict) and "passage" in first:
+                    a, b = first["passage"]
+                    g["spawn"] = [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2]
+                elif isinstance(first, (list, str)):
+                    g["spawn"] = first
+                else:
+                    del g["spawn"]
+    if "description" in out:
+        out["description"] = f"reversed circulation of: {out['description']}"
+    return out

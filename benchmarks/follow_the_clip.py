@@ -1,0 +1,181 @@
+"""Does the route follow what the robot saw? Plan on EgoMoD's prediction from each clip.
+
+For every held-out (test) scene of a family dataset **and its circulation-reversed twin**
+(every loop and path walked the other way: :func:`egomod.sim.families.reverse_scene`,
+simulated and rendered like the dataset), the site's errands (office: A → B and B → A) are
+planned on
+
+* the scene's **ground-truth MoD** — all of its clips' future histograms summed — giving the
+  route each errand should take (which door or corridor it passes), and
+* the MoD **predicted from each clip** whose camera sees at least ``--min-people`` people
+  (truth from the re-simulated crowd, :func:`egomod.probe.visible_motion`), by the checkpoint,
+  and by the clip-blind **Mean-MoD** of the training scenes for comparison.
+
+The score is the share of (clip, errand) pairs whose predicted-MoD route passes the same gate
+(door, corridor) as the ground-truth route. A model that ignores the clip gives the same route
+for a scene and its reversed twin, so it cannot score much above the share of errands whose
+route does not depend on the sense. Both MoDs are planned with the same weights:
+``CostWeights(kappa_full=0, kappa_zero=1)`` (confidence falls linearly with entropy), because a
+scene's summed MoD mixes both directions of its counter-flows and the default ⅙–⅓ ramp would
+make it direction-blind.
+
+    python benchmarks/follow_the_clip.py --data data/office_family \\
+        --checkpoint runs/office_world_10s/best.pt --horizon 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results import append_results, markdown_table  # noqa: E402
+
+ERRANDS = {
+    "office": {"errands": [("A", "B"), ("B", "A")], "gates": ["door_west", "door_east"]},
+    "hospital": {"errands": [("A", "B"), ("B", "A"), ("entrance", "ward_8"),
+                             ("ward_8", "entrance")],
+                 "gates": ["service_west", "central_corridor", "service_east"]},
+}
+"""Per site: the errands planned and the places whose nearest one names a route's gate."""
+
+
+def gate_of(path_xy: np.ndarray, gates: dict[str, tuple[float, float]]) -> str:
+    """The gate (place) the route passes nearest to: ``min over the path of the distance``."""
+    p = np.asarray(path_xy, dtype=np.float64)
+    return min(gates, key=lambda g: float(np.min(np.hypot(p[:, 0] - gates[g][0],
+                                                           p[:, 1] - gates[g][1]))))
+
+
+def routes(site: str, mod, errands, gates) -> list[str]:
+    from flowplan import Costmap, CostWeights, plan
+
+    cm = Costmap.from_map(site, mod=mod, weights=CostWeights(kappa_full=0.0, kappa_zero=1.0))
+    return [gate_of(plan(cm, a, b).path_xy, gates) for a, b in errands]
+
+
+def _truth(args):
+    from egomod.probe import visible_motion
+    from egomod.sim.dataset import Dataset
+
+    data, scene = args
+    return scene, visible_motion(Dataset(data), scene)
+
+
+def twin_dataset(ds, out: Path, *, workers: int) -> Path:
+    """Simulate the reversed twins of the test scenes (cached in ``out``)."""
+    import yaml
+
+    from egomod.io import atomic_write
+    from egomod.sim.dataset import DatasetConfig, generate
+    from egomod.sim.families import reverse_scene
+
+    folder = out / "twins"
+    folder.mkdir(parents=True, exist_ok=True)
+    for s in ds.splits["test"]:
+        twin = reverse_scene(yaml.safe_load(ds.manifest["scene_files"][s]["yaml"]))
+        with atomic_write(folder / f"{s}_reversed.yaml", "w") as fh:
+            fh.write(yaml.safe_dump(twin, sort_keys=False))
+    cfg = {**ds.config.to_dict(), "scenes": [], "family_count": 0, "scenes_dir": str(folder)}
+    generate(DatasetConfig.from_dict(cfg), out / "twin_data", workers=workers, progress=True)
+    return out / "twin_data"
+
+
+def evaluate_set(ds, predictor, mean_mod, horizon_s, truth, *, min_people, site, errands,
+                 gates) -> list[dict]:
+    """One row per scene of ``ds`` (its test scenes, or all for the twin dataset)."""
+    from egomod.encoders import encode_dataset, load_features
+    from egomod.mod import MapOfDynamics
+
+    key = ds.config.horizon_key(horizon_s)
+    scenes = ds.splits["test"] if "twin" not in ds.path.name else ds.scenes
+    encode_dataset(ds.path, predictor.encoder, progress=False, scenes=scenes)
+    mean_routes = routes(site, mean_mod, errands, gates)
+    rows = []
+    for s in scenes:
+        sh = ds.load_shard(s, ["poses", key])
+        gt_mod = MapOfDynamics.from_histograms(sh[key].sum(axis=0).astype(np.float64),
+                                               grid=ds.grid())
+        gt = routes(site, gt_mod, errands, gates)
+        tokens = load_features(ds.path, predictor.encoder, s)
+        clips = np.flatnonzero(truth[s][:, 3] >= min_people)
+        hit_model = hit_mean = 0
+        for k in clips:
+            mod = predictor.predict(None, sh["poses"][k], tokens=tokens[k])
+            pred = routes(site, mod, errands, gates)
+            hit_model += sum(p == g for p, g in zip(pred, gt, strict=True))
+            hit_mean += sum(p == g for p, g in zip(mean_routes, gt, strict=True))
+        rows.append({"scene": s, "gt_routes": gt, "clips": int(len(clips)),
+                     "pairs": int(len(clips)) * len(errands),
+                     "egomod_agree": hit_model, "mean_agree": hit_mean})
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, type=Path, help="a family dataset")
+    ap.add_argument("--checkpoint", required=True, type=Path)
+    ap.add_argument("--horizon", type=float, default=10.0)
+    ap.add_argument("--min-people", type=int, default=3)
+    ap.add_argument("--work", type=Path, default=None,
+                    help="where the twins are simulated (default <data>/follow_the_clip)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=None, help="write rows.json here")
+    ap.add_argument("--no-append", action="store_true")
+    args = ap.parse_args()
+
+    from egomod.baselines import MeanMoD
+    from egomod.maps import Site
+    from egomod.predict import Predictor, mod_from_normalised
+    from egomod.sim.dataset import Dataset
+
+    t0 = time.perf_counter()
+    ds = Dataset(args.data)
+    site = Site.load(ds.config.site)
+    spec = ERRANDS[site.name]
+    gates = {g: site.places[g].xy for g in spec["gates"]}
+    predictor = Predictor.from_checkpoint(args.checkpoint)
+    work = args.work or (ds.path / "follow_the_clip")
+    twins = Dataset(twin_dataset(ds, work, workers=args.workers))
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        truth = dict(pool.map(_truth, [(str(ds.path), s) for s in ds.splits["test"]]))
+        truth.update(pool.map(_truth, [(str(twins.path), s) for s in twins.scenes]))
+    mm = MeanMoD().fit_dataset(ds, args.horizon).predict()
+    norm = {"flow_scale": ds.manifest["normalisation"]["flow_scale"][f"{args.horizon:g}"],
+            "entropy_scale": ds.manifest["normalisation"]["entropy_scale"]}
+    mean_mod = mod_from_normalised(mm, grid=ds.grid(), normalisation=norm, bins=ds.config.bins)
+    kw = dict(min_people=args.min_people, site=site.name, errands=spec["errands"], gates=gates)
+    rows = (evaluate_set(ds, predictor, mean_mod, args.horizon, truth, **kw)
+            + evaluate_set(twins, predictor, mean_mod, args.horizon, truth, **kw))
+    pairs = sum(r["pairs"] for r in rows)
+    ego = sum(r["egomod_agree"] for r in rows) / max(pairs, 1)
+    mean = sum(r["mean_agree"] for r in rows) / max(pairs, 1)
+    flips = sum(1 for a, b in zip(rows[:len(rows) // 2], rows[len(rows) // 2:], strict=True)
+                if a["gt_routes"] != b["gt_routes"])
+    body = (f"Dataset `{args.data}`, checkpoint `{args.checkpoint}` ({args.horizon:g} s): "
+            f"{len(rows) // 2} test scenes and their reversed twins; errands "
+            f"{', '.join(f'{a} → {b}' for a, b in spec['errands'])}; clips that see ≥ "
+            f"{args.min_people} people: {sum(r['clips'] for r in rows)} ({pairs} clip-errand "
+            f"pairs). In {flips} of the {len(rows) // 2} pairs of twins the ground-truth routes "
+            f"differ.\n\n"
+            + markdown_table(["MoD planned on", "same gate as the ground truth"],
+                             [("EgoMoD, predicted from each clip", f"{ego:.1%}"),
+                              ("Mean-MoD (clip-blind)", f"{mean:.1%}")])
+            + f"\n\nTarget ≥ 80 %. {time.perf_counter() - t0:.0f} s.")
+    print(body)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "rows.json").write_text(json.dumps(rows, indent=1))
+    if not args.no_append:
+        append_results("Follow the clip (follow_the_clip.py)", body)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
