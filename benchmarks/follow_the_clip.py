@@ -14,10 +14,10 @@ planned on
 The score is the share of (clip, errand) pairs whose predicted-MoD route passes the same gate
 (door, corridor) as the ground-truth route. A model that ignores the clip gives the same route
 for a scene and its reversed twin, so it cannot score much above the share of errands whose
-route does not depend on the sense. Both MoDs are planned with the same weights:
-``CostWeights(kappa_full=0, kappa_zero=1)`` (confidence falls linearly with entropy), because a
-scene's summed MoD mixes both directions of its counter-flows and the default ⅙–⅓ ramp would
-make it direction-blind.
+route does not depend on the sense. All MoDs are planned with the weights ``flowplan plan
+--clip`` uses, :data:`flowplan.costmap.PREDICTION_WEIGHTS` (confidence falls linearly with
+entropy), because a scene's summed MoD mixes both directions of its counter-flows and the
+default ⅙–⅓ ramp would make it direction-blind.
 
     python benchmarks/follow_the_clip.py --data data/office_family \\
         --checkpoint runs/office_world_10s/best.pt --horizon 10
@@ -33,6 +33,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results import append_results, markdown_table  # noqa: E402
@@ -46,26 +47,30 @@ ERRANDS = {
 """Per site: the errands planned and the places whose nearest one names a route's gate."""
 
 
-def gate_of(path_xy: np.ndarray, gates: dict[str, tuple[float, float]]) -> str:
-    """The gate (place) the route passes nearest to: ``min over the path of the distance``."""
-    p = np.asarray(path_xy, dtype=np.float64)
-    return min(gates, key=lambda g: float(np.min(np.hypot(p[:, 0] - gates[g][0],
-                                                           p[:, 1] - gates[g][1]))))
-
-
 def routes(site: str, mod, errands, gates) -> list[str]:
-    from flowplan import Costmap, CostWeights, plan
+    from flowplan import Costmap, plan
+    from flowplan.costmap import PREDICTION_WEIGHTS
+    from flowplan.metrics import nearest_place
 
-    cm = Costmap.from_map(site, mod=mod, weights=CostWeights(kappa_full=0.0, kappa_zero=1.0))
-    return [gate_of(plan(cm, a, b).path_xy, gates) for a, b in errands]
+    cm = Costmap.from_map(site, mod=mod, weights=PREDICTION_WEIGHTS)
+    return [nearest_place(plan(cm, a, b).path_xy, gates) for a, b in errands]
 
 
 def _truth(args):
+    """``(scene, visible_motion rows)``, re-simulated once and cached in ``cache``."""
     from egomod.probe import visible_motion
     from egomod.sim.dataset import Dataset
 
-    data, scene = args
-    return scene, visible_motion(Dataset(data), scene)
+    data, scene, cache = args
+    path = Path(cache) / f"{Path(data).name}__{scene}.npy"
+    if path.is_file():
+        return scene, np.load(path)
+    rows = visible_motion(Dataset(data), scene)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npy")
+    np.save(tmp, rows)
+    tmp.replace(path)
+    return scene, rows
 
 
 def twin_dataset(ds, out: Path, *, workers: int) -> Path:
@@ -143,9 +148,12 @@ def main() -> int:
     predictor = Predictor.from_checkpoint(args.checkpoint)
     work = args.work or (ds.path / "follow_the_clip")
     twins = Dataset(twin_dataset(ds, work, workers=args.workers))
+    cache = work / "visible"
+    jobs = ([(str(ds.path), s, str(cache)) for s in ds.splits["test"]]
+            + [(str(twins.path), s, str(cache)) for s in twins.scenes])
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        truth = dict(pool.map(_truth, [(str(ds.path), s) for s in ds.splits["test"]]))
-        truth.update(pool.map(_truth, [(str(twins.path), s) for s in twins.scenes]))
+        truth = dict(tqdm(pool.map(_truth, jobs), total=len(jobs), desc="people in view",
+                          unit="scene"))
     mm = MeanMoD().fit_dataset(ds, args.horizon).predict()
     norm = {"flow_scale": ds.manifest["normalisation"]["flow_scale"][f"{args.horizon:g}"],
             "entropy_scale": ds.manifest["normalisation"]["entropy_scale"]}

@@ -516,9 +516,6 @@ class EgoMoD(nn.Module):
             # K coefficients from [pose token, mean patch]; maps start at zero (the model
             # starts at the prior), the coefficient net at random so the maps get gradients.
             self.global_coef = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU(), nn.Linear(d, k))
-            # ... plus a linear read of the raw token grid: a rank-K linear correction of the
-            # prior from where and which way the robot saw people move (learns in few steps)
-            self.global_linear = nn.Linear(c.num_tokens * c.token_dim, k)
             self.global_bank = nn.Parameter(torch.zeros(k, self._head_channels(), h, w))
         else:
             self.global_coef, self.global_bank = None, None
@@ -670,8 +667,7 @@ class EgoMoD(nn.Module):
         patches = seq[:, 1:]  # (B, N, D): the pose token is discarded (paper §IV)
         glob = None
         if self.global_coef is not None:  # (B, K) weights of the site-wide maps
-            coef = (self.global_coef(torch.cat([seq[:, 0], patches.mean(dim=1)], dim=1))
-                    + self.global_linear(tokens.reshape(b, -1)))  # (B, K)
+            coef = self.global_coef(torch.cat([seq[:, 0], patches.mean(dim=1)], dim=1))
             glob = torch.einsum("bk,kchw->bchw", coef, self.global_bank)  # (B, 4|5, H, W)
 
         x = self.proj(patches)  # (B, N, P)

@@ -33,6 +33,7 @@ from egomod.paths import DEFAULT_SITE
 from flowplan.costmap import (
     DEFAULT_INFLATION_RADIUS,
     Costmap,
+    PREDICTION_WEIGHTS,
     CostWeights,
     default_mod_path,
     resolve_map_path,
@@ -69,7 +70,9 @@ def _parser() -> argparse.ArgumentParser:
             sp.add_argument("--clip", type=Path, metavar="CLIP.npz",
                             help="predict the MoD from this egocentric clip with EgoMoD "
                                  f"(default checkpoint: <site>/{DEFAULT_CHECKPOINT}) and plan "
-                                 "on the prediction; instead of --mod")
+                                 "on the prediction, confidence linear in entropy "
+                                 "(kappa_full=0 kappa_zero=1 unless --weights says); instead "
+                                 "of --mod")
             sp.add_argument("--checkpoint", type=Path, metavar="CK.pt",
                             help="the EgoMoD checkpoint --clip predicts with")
             sp.add_argument("--weights", nargs="+", default=[], metavar="KEY=VALUE",
@@ -126,7 +129,7 @@ def _parse_point(text: str):
     return text
 
 
-def _parse_weights(items: Sequence[str]) -> CostWeights:
+def _parse_weights(items: Sequence[str], *, base: CostWeights | None = None) -> CostWeights:
     overrides = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -136,12 +139,13 @@ def _parse_weights(items: Sequence[str]) -> CostWeights:
                 + ", ".join(CostWeights.known_keys())
             )
         overrides[key.strip()] = value.strip()
-    return CostWeights.from_overrides(overrides)
+    return CostWeights.from_overrides(overrides, base=base)
 
 
 def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
     """``(costmap, MoD path or None, note)``; the note says when planning without flow."""
-    weights = _parse_weights(args.weights)
+    weights = _parse_weights(args.weights, base=PREDICTION_WEIGHTS
+                             if getattr(args, "clip", None) is not None else None)
     note = None
     if args.clip is not None and args.mod is not None:
         raise InvalidArgumentError("give --mod or --clip, not both (--clip predicts the MoD)")

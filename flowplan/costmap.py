@@ -252,6 +252,14 @@ def flow_normalisation(mod: MapOfDynamics, percentile: float) -> tuple[np.ndarra
     return fhat, scale
 
 
+PREDICTION_WEIGHTS = CostWeights(kappa_full=0.0, kappa_zero=1.0)
+"""Cost weights for an EgoMoD *prediction* (``flowplan plan --clip``): confidence falls
+linearly with the entropy from 1 at 0 to 0 at ``log B``. A 10 s forecast of a corridor with
+25–45 % counter-walkers is rarely below ⅓·log B, and the default ramp (full confidence up to
+⅙·log B, none from ⅓·log B) would ignore every predicted direction; the same holds for a
+scene's summed ground truth, which mixes both directions of its counter-flows."""
+
+
 def confidence(mod: MapOfDynamics, kappa_full: float, kappa_zero: float) -> np.ndarray:
     """``κ`` (rows, cols) in ``[0, 1]``: the linear confidence ramp on ``entropy / log B``."""
     rho = mod.entropy / math.log(mod.bins)

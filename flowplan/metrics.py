@@ -18,8 +18,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from flowplan.costmap import Costmap, _as_path, _walk
-from flowplan.errors import OutOfMapError
+from flowplan.errors import InvalidArgumentError, OutOfMapError
 from flowplan.planning import DEFAULT_TIME_BUDGET, PlanResult, plan
 
 __all__ = [
@@ -30,6 +32,7 @@ __all__ = [
     "RouteMetrics",
     "compare",
     "format_table",
+    "nearest_place",
     "route_metrics",
 ]
 
@@ -142,6 +145,30 @@ class Comparison:
         """JSON-able: per direction the plan summary and the metrics."""
         return {r.label: {**r.result.to_dict(), "metrics": r.metrics.to_dict()}
                 for r in self.routes}
+
+
+def nearest_place(path_xy, places) -> str:
+    """The name of the place a route passes nearest to: which door or corridor it takes.
+
+    Parameters
+    ----------
+    path_xy : array_like, shape (P, 2)
+        The route's waypoints [m].
+    places : mapping of str to (x, y)
+        Candidate places [m], e.g. a site's doors.
+
+    Returns
+    -------
+    str
+        ``argmin over places of min over the path of the distance`` (ties: the first).
+    """
+    p = np.asarray(path_xy, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2 or not len(p):
+        raise InvalidArgumentError(f"path_xy must be a non-empty (P, 2) array, got {p.shape}")
+    if not places:
+        raise InvalidArgumentError("nearest_place needs at least one place")
+    return min(places, key=lambda g: float(np.min(np.hypot(p[:, 0] - places[g][0],
+                                                           p[:, 1] - places[g][1]))))
 
 
 def endpoint_name(p, default: str) -> str:

@@ -119,6 +119,10 @@ def test_places_and_costmap(tmp_path, capsys):
     (["plan", "--map", "/nonexistent/site"], "no site"),
     (["plan", "--rerun", "/nonexistent/dir/out.rrd"], "cannot write"),
     (["costmap"], "--out"),
+    (["plan", "--clip", "maps/office/clip_loop_forward.npz", "--mod", "none"],
+     "give --mod or --clip, not both"),
+    (["plan", "--checkpoint", "x.pt"], "--checkpoint is for --clip"),
+    (["plan", "--clip", "/nonexistent/clip.npz"], "/nonexistent/clip.npz"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys):
     rc, out, err = run(argv, capsys)
