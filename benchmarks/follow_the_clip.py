@@ -110,15 +110,17 @@ def evaluate_set(ds, predictor, mean_mod, horizon_s, truth, *, min_people, site,
         gt = routes(site, gt_mod, errands, gates)
         tokens = load_features(ds.path, predictor.encoder, s)
         clips = np.flatnonzero(truth[s][:, 3] >= min_people)
-        hit_model = hit_mean = 0
+        by_model = [0] * len(errands)
         for k in clips:
             mod = predictor.predict(None, sh["poses"][k], tokens=tokens[k])
             pred = routes(site, mod, errands, gates)
-            hit_model += sum(p == g for p, g in zip(pred, gt, strict=True))
-            hit_mean += sum(p == g for p, g in zip(mean_routes, gt, strict=True))
+            for e, (p, g) in enumerate(zip(pred, gt, strict=True)):
+                by_model[e] += int(p == g)
+        by_mean = [int(p == g) * int(len(clips)) for p, g in zip(mean_routes, gt, strict=True)]
         rows.append({"scene": s, "gt_routes": gt, "clips": int(len(clips)),
                      "pairs": int(len(clips)) * len(errands),
-                     "egomod_agree": hit_model, "mean_agree": hit_mean})
+                     "egomod_agree": sum(by_model), "mean_agree": sum(by_mean),
+                     "egomod_by_errand": by_model, "mean_by_errand": by_mean})
     return rows
 
 
@@ -164,18 +166,35 @@ def main() -> int:
     pairs = sum(r["pairs"] for r in rows)
     ego = sum(r["egomod_agree"] for r in rows) / max(pairs, 1)
     mean = sum(r["mean_agree"] for r in rows) / max(pairs, 1)
-    flips = sum(1 for a, b in zip(rows[:len(rows) // 2], rows[len(rows) // 2:], strict=True)
+    half = len(rows) // 2
+    flips = sum(1 for a, b in zip(rows[:half], rows[half:], strict=True)
                 if a["gt_routes"] != b["gt_routes"])
+    # the sense-dependent (clip, errand) pairs: the errand's ground-truth route differs
+    # between the scene and its twin, so no clip-blind MoD can be right on both
+    dep = {"pairs": 0, "egomod": 0, "mean": 0}
+    for a, b in zip(rows[:half], rows[half:], strict=True):
+        for e in range(len(spec["errands"])):
+            if a["gt_routes"][e] != b["gt_routes"][e]:
+                for r in (a, b):
+                    dep["pairs"] += r["clips"]
+                    dep["egomod"] += r["egomod_by_errand"][e]
+                    dep["mean"] += r["mean_by_errand"][e]
+    d_ego = dep["egomod"] / max(dep["pairs"], 1)
+    d_mean = dep["mean"] / max(dep["pairs"], 1)
     body = (f"Dataset `{args.data}`, checkpoint `{args.checkpoint}` ({args.horizon:g} s): "
             f"{len(rows) // 2} test scenes and their reversed twins; errands "
             f"{', '.join(f'{a} → {b}' for a, b in spec['errands'])}; clips that see ≥ "
             f"{args.min_people} people: {sum(r['clips'] for r in rows)} ({pairs} clip-errand "
             f"pairs). In {flips} of the {len(rows) // 2} pairs of twins the ground-truth routes "
             f"differ.\n\n"
-            + markdown_table(["MoD planned on", "same gate as the ground truth"],
-                             [("EgoMoD, predicted from each clip", f"{ego:.1%}"),
-                              ("Mean-MoD (clip-blind)", f"{mean:.1%}")])
-            + f"\n\nTarget ≥ 80 %. {time.perf_counter() - t0:.0f} s.")
+            + markdown_table(["MoD planned on", "same gate as the ground truth: all pairs",
+                              f"sense-dependent pairs ({dep['pairs']})"],
+                             [("EgoMoD, predicted from each clip", f"{ego:.1%}",
+                               f"{d_ego:.1%}"),
+                              ("Mean-MoD (clip-blind)", f"{mean:.1%}", f"{d_mean:.1%}")])
+            + "\n\nSense-dependent: the errand's ground-truth route differs between the scene "
+            "and its reversed twin (a clip-blind MoD is right on at most half of those). "
+            f"Target ≥ 80 % (all pairs). {time.perf_counter() - t0:.0f} s.")
     print(body)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)

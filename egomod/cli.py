@@ -235,8 +235,8 @@ def _cmd_train(args) -> int:
     if args.encoder_model_dir is not None:
         enc = cfg.get("encoder") or {}
         if enc.get("name") != "vjepa2":
-            raise InvalidArgumentError(
-                f"--encoder-model-dir is for --encoder vjepa2, not {enc.get('name', 'the default')}")
+            name = enc.get("name", "the default")
+            raise InvalidArgumentError(f"--encoder-model-dir is for --encoder vjepa2, not {name}")
         cfg["encoder"] = {**enc, "model_dir": str(args.encoder_model_dir)}
     elif (cfg.get("encoder") or {}).get("name") == "vjepa2" and "model_dir" not in cfg["encoder"]:
         raise InvalidArgumentError("--encoder vjepa2 needs --encoder-model-dir DIR (a local "

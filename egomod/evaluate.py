@@ -395,8 +395,9 @@ def qualitative_figure(ds, predictor, horizon_s: float, *, n: int = 3):
         for ax in axes[r]:
             ax.set_aspect("equal")
             ax.plot(px, py, "r^", ms=8)
-    fig.suptitle(f"Test scene {test_scenes(ds)[0]}, horizon {horizon_s:g} s (red triangle: robot at "
-                 "clip end; direction hue: east red, north green, west cyan, south violet)")
+    fig.suptitle(f"Test scene {test_scenes(ds)[0]}, horizon {horizon_s:g} s (red triangle: "
+                 "robot at clip end; direction hue: east red, north green, west cyan, south "
+                 "violet)")
     return fig
 
 

@@ -574,6 +574,15 @@ def train(
 
             bar = tqdm(total=total_steps, initial=step, unit="step", desc="train")
         row: dict = history[-1] if history else {}
+        if model_cfg.prior and not resume and len(val_idx):
+            # the untrained model *is* the prior: an epoch must beat it to become best.pt
+            best = _evaluate_loss(model, data, val_idx, 32, loss_cfg, dist.device)["loss"]
+            if dist.main:
+                save_checkpoint(out / "best.pt", {**payload_base, "epoch": -1, "history": [],
+                                                  "prior_val_loss": best,
+                                                  "model_state": model.state_dict(),
+                                                  "optimizer_state": None,
+                                                  "scheduler_state": None})
         for epoch in range(start_epoch, config.epochs):
             t_epoch = time.perf_counter()
             net.train()

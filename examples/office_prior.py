@@ -65,6 +65,24 @@ def pick_clips(ds) -> dict[str, tuple[str, int]]:
     return out
 
 
+ERRANDS = (("A", "B"), ("B", "A"))
+DOORS = ("door_west", "door_east")
+
+
+def ground_truth_doors(mod) -> dict[str, str]:
+    """``{"A->B": door, "B->A": door}``: the door each errand takes on ``mod``, planned with
+    the weights ``flowplan plan --clip`` uses."""
+    from egomod.maps import Site
+    from flowplan import Costmap, plan
+    from flowplan.costmap import PREDICTION_WEIGHTS
+    from flowplan.metrics import nearest_place
+
+    places = Site.load("office").places
+    cm = Costmap.from_map("office", mod=mod, weights=PREDICTION_WEIGHTS)
+    doors = {d: places[d].xy for d in DOORS}
+    return {f"{a}->{b}": nearest_place(plan(cm, a, b).path_xy, doors) for a, b in ERRANDS}
+
+
 def _family(ds) -> dict:
     """The family summary (``family.json``) the dataset's scenes were drawn from."""
     d = Path(ds.manifest["config"].get("scenes_dir") or ds.path / "scenes")
@@ -76,6 +94,7 @@ def _family(ds) -> dict:
 def main() -> None:
     from egomod.io import atomic_write
     from egomod.maps import Site
+    from egomod.mod import MapOfDynamics
     from egomod.predict import Predictor
     from egomod.sim.dataset import Dataset
     from egomod.train import save_checkpoint
@@ -93,18 +112,24 @@ def main() -> None:
     save_checkpoint(CHECKPOINT, ck)
 
     ds = Dataset(DATA)
-    keys = ["frames", "poses", "frame_poses", "ego", "ego_offsets", "t_end"]
+    key = ds.config.horizon_key(10.0)
+    keys = ["frames", "poses", "frame_poses", "ego", "ego_offsets", "t_end", key]
     for sense, (scene, k) in pick_clips(ds).items():
         sh = ds.load_shard(scene, keys)
         ego = sh["ego"][sh["ego_offsets"][k]:sh["ego_offsets"][k + 1]]
+        # the routes the scene's ground truth (all its clips' 10 s futures) gives
+        gt = MapOfDynamics.from_histograms(sh[key].sum(axis=0).astype(np.float64),
+                                           grid=ds.grid())
         meta = {"site": "office", "scene": scene, "sample": k, "door_loop": sense,
                 "t_end_s": float(sh["t_end"][k]), "split": "test",
+                "ground_truth_doors": ground_truth_doors(gt),
                 "dataset_config": ds.manifest["config"]}
         with atomic_write(CLIPS[sense]) as fh:
             np.savez_compressed(fh, frames=sh["frames"][k], pose=sh["poses"][k],
                                 frame_poses=sh["frame_poses"][k], ego=ego,
                                 meta=np.array(json.dumps(meta)))
-        print(f"clip {CLIPS[sense].name}: {scene} sample {k}, {len(ego)} person detections")
+        print(f"clip {CLIPS[sense].name}: {scene} sample {k}, {len(ego)} person detections; "
+              f"ground-truth doors {meta['ground_truth_doors']}")
 
     pred = Predictor.from_checkpoint(CHECKPOINT)
     clip = np.load(CLIPS["forward"])

@@ -32,8 +32,8 @@ from egomod.mod import MapOfDynamics
 from egomod.paths import DEFAULT_SITE
 from flowplan.costmap import (
     DEFAULT_INFLATION_RADIUS,
-    Costmap,
     PREDICTION_WEIGHTS,
+    Costmap,
     CostWeights,
     default_mod_path,
     resolve_map_path,

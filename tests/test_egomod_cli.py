@@ -124,3 +124,25 @@ def test_cameras_cli(tmp_path, capsys):
     assert scores["scene"] == "h12_night_shift" and 0 <= scores["flow_js"] <= 1
     assert main(["cameras", "--site", "hospital", "--scene", "nope"]) == 2
     assert "unknown scene 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--encoder-model-dir", "weights"], "--encoder-model-dir is for --encoder vjepa2"),
+    (["--encoder", "vjepa2"], "needs --encoder-model-dir DIR"),
+])
+def test_train_encoder_options_are_one_line(tmp_path, capsys, args, word):
+    data = tmp_path / "data"
+    data.mkdir()
+    rc = main(["train", "--data", str(data), "--out", str(tmp_path / "run"), *args])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and word in err[0]
+
+
+def test_vjepa2_without_transformers_names_the_extra(monkeypatch):
+    from egomod.encoders.vjepa2 import _vjepa2_model_class
+    from egomod.errors import ConfigError
+
+    monkeypatch.setitem(sys.modules, "transformers", None)  # import fails as if absent
+    with pytest.raises(ConfigError, match=r'pip install -e "\.\[vjepa2\]"'):
+        _vjepa2_model_class()

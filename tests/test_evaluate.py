@@ -72,3 +72,21 @@ def test_evaluate_rejects_mismatched_checkpoints(tiny, tmp_path, capsys):
     assert main(["evaluate", "--data", str(data), "--checkpoint", "ten=x.pt",
                  "--out", str(tmp_path / "o")]) == 2
     assert "HORIZON=PATH" in capsys.readouterr().err
+
+
+def test_evaluate_a_world_model_drops_the_frame_ablations(tiny, tmp_path, capsys):
+    data, _ = tiny
+    run = tmp_path / "world"
+    train(data, run, TrainConfig(horizon_s=3.0, preset="world", epochs=1, batch_size=4),
+          progress=False)
+    out = tmp_path / "results"
+    assert main(["evaluate", "--data", str(data), "--checkpoint", f"3={run / 'best.pt'}",
+                 "--out", str(out), "--no-plot"]) == 0
+    t2 = json.loads((out / "table2.json").read_text())["rows"]
+    # a world encoder reads no frames: no static / OOD clip; "no_motion" = no detections
+    assert [r["ablation"] for r in t2] == ["baseline", "vision: no_motion", "vision: motion",
+                                           "vision: other scene", "pose: random",
+                                           "pose: initial"]
+    t1 = list(csv.DictReader((out / "table1.csv").open()))
+    ego = [r for r in t1 if r["method"] == "EgoMoD (ours)"]
+    assert len(ego) == 2 and all(0 <= float(r["dir_acc_all"]) <= 1 for r in ego)
