@@ -1,20 +1,22 @@
-"""The shipped office prior: checkpoint + sample clip reproduce the shipped predicted MoD."""
+"""The shipped EgoMoD models: checkpoint + sample clip reproduce the shipped predicted MoD."""
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from egomod.cli import main
 from egomod.mod import MapOfDynamics
-from egomod.predict import Predictor, read_clip_npz
+from egomod.predict import Predictor, read_clip
 
-OFFICE = Path(__file__).resolve().parents[1] / "maps" / "office"
+MAPS = Path(__file__).resolve().parents[1] / "maps"
+OFFICE = MAPS / "office"
 
 
 def test_checkpoint_and_clip_reproduce_the_shipped_mod(tmp_path, capsys):
     out = tmp_path / "pred.npz"
-    assert main(["predict", "--checkpoint", str(OFFICE / "egomod_cpu_10s.pt"), "--clip",
-                 str(OFFICE / "sample_clip.npz"), "--out", str(out)]) == 0
+    assert main(["predict", "--checkpoint", str(OFFICE / "egomod_world_10s.pt"), "--clip",
+                 str(OFFICE / "clip_loop_forward.npz"), "--out", str(out)]) == 0
     assert "horizon 10 s" in capsys.readouterr().out
     got, shipped = MapOfDynamics.load(out), MapOfDynamics.load(OFFICE / "mod.npz")
     assert got.grid == shipped.grid
@@ -24,22 +26,17 @@ def test_checkpoint_and_clip_reproduce_the_shipped_mod(tmp_path, capsys):
     assert shipped.metadata["source"] == "egomod prediction"
 
 
-def test_shipped_checkpoint_is_small_and_for_the_office_grid():
+def test_the_office_model_is_small_and_its_clips_come_from_unseen_scenes():
     from egomod.maps import Site
 
-    assert (OFFICE / "egomod_cpu_10s.pt").stat().st_size < 20 * 2**20
-    grid = Site.load("office").occupancy.grid
-    p = Predictor.from_checkpoint(OFFICE / "egomod_cpu_10s.pt", grid=grid)
-    frames, pose = read_clip_npz(OFFICE / "sample_clip.npz")
-    assert frames.shape == (8, 128, 128, 3) and pose.shape == (7,)
-    assert p.checkpoint["test_scene"] == "office_slow"  # the clip comes from the unseen scene
-
-
-def test_hospital_prior_predicts_on_the_hospital_grid():
-    from egomod.maps import Site
-
-    grid = Site.load("hospital").occupancy.grid
-    p = Predictor.from_checkpoint(OFFICE.parent / "hospital" / "egomod_cpu_10s.pt", grid=grid)
-    frames = np.full((8, 128, 128, 3), 128, dtype=np.uint8)
-    mod = p.predict(frames, [13.0, 30.0, 0.0, 0.0, 0.0, 0.0, 1.0])
-    assert mod.grid == grid and p.checkpoint["test_scene"] == "h06_circuit_counterclockwise"
+    ck = OFFICE / "egomod_world_10s.pt"
+    assert ck.stat().st_size < 20 * 2**20
+    p = Predictor.from_checkpoint(ck, grid=Site.load("office").occupancy.grid)
+    assert p.checkpoint["model_config"]["prior"] and p.encoder.name == "detections"
+    for sense in ("forward", "reverse"):
+        clip = read_clip(OFFICE / f"clip_loop_{sense}.npz")
+        assert clip["frames"].shape[0] == 8 and clip["pose"].shape == (7,)
+        with np.load(OFFICE / f"clip_loop_{sense}.npz") as z:
+            scene = json.loads(str(z["meta"]))["scene"]
+        assert scene in p.checkpoint["splits"]["test"]
+        assert scene not in p.checkpoint["splits"]["train"]
