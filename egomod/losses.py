@@ -407,7 +407,8 @@ def _gated_loss(pred, target, cfg: LossConfig, valid: torch.Tensor, w: torch.Ten
     grad = gradient_loss(pred["flow"].float(), t, w)
     parts["flow_huber"], parts["flow_grad"] = hub, grad
     parts["flow"] = hub + cfg.lambda_grad * grad
-    p, t = pred["entropy"].float(), target["entropy"].float()
+    p = pred.get("entropy_given_motion", pred["entropy"]).float()
+    t = target["entropy"].float()
     hub = weighted_huber(p, t, m, beta=cfg.huber_beta)
     grad = gradient_loss(p, t, m, pairs="min")
     parts["entropy_huber"], parts["entropy_grad"] = hub, grad

@@ -643,7 +643,9 @@ class EgoMoD(nn.Module):
             ``flow`` (B, H, W) in [0, 1] (flow / flow_scale); ``entropy`` (B, H, W) in [0, 1]
             (entropy / log B); ``direction`` (B, 2, H, W) in [-1, 1], channels (cos, sin).
             With ``config.gate`` also ``motion`` (B, H, W), P(motion), and
-            ``flow_given_motion`` (B, H, W); ``flow`` is then their product.
+            ``flow_given_motion``, ``entropy_given_motion`` (B, H, W); ``flow`` and
+            ``entropy`` are then the expected values, P(motion) × the value given motion
+            (the targets are 0 where nobody walks).
 
         Raises
         ------
@@ -703,6 +705,10 @@ class EgoMoD(nn.Module):
             out["motion"] = torch.sigmoid(m)
             out["flow_given_motion"] = flow
             flow = out["motion"] * flow  # the expected flow
+            # and the expected entropy (0 where nobody walks), as the targets and Mean-MoD
+            # define it; the MoD's entropy is the one given motion
+            out["entropy_given_motion"] = out["entropy"]
+            out["entropy"] = out["motion"] * out["entropy_given_motion"]
         out["flow"] = flow
         return out
 

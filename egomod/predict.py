@@ -264,6 +264,8 @@ class Predictor:
         if not (0 <= valid_threshold < 1):
             raise InvalidArgumentError(f"valid_threshold must be in [0, 1), got {valid_threshold}")
         raw = self.predict_maps(frames, pose, frame_poses=frame_poses, ego=ego, tokens=tokens)
+        if "entropy_given_motion" in raw:  # a gated model: the MoD's entropy is where people
+            raw = {**raw, "entropy": raw["entropy_given_motion"]}  # walk
         return mod_from_normalised(
             raw, grid=self.grid, normalisation=self.checkpoint["normalisation"],
             bins=self.bins, valid_threshold=valid_threshold,

@@ -41,14 +41,15 @@ def test_an_untrained_prior_model_predicts_its_prior(bins):
     m.eval()
     with torch.no_grad():
         out = m(torch.randn(3, 16, 16), torch.randn(3, 7))
-    assert set(out) == {"flow", "entropy", "direction", "motion", "flow_given_motion"} | (
-        {"direction_logits"} if bins else set())
+    assert set(out) == {"flow", "entropy", "direction", "motion", "flow_given_motion",
+                        "entropy_given_motion"} | ({"direction_logits"} if bins else set())
     # the heads and the site-wide maps start (almost) at zero: the output is the prior,
     # whatever the tokens; expected flow = P · flow
     np.testing.assert_allclose(out["motion"][0].numpy(), p["motion"], atol=0.02)
     np.testing.assert_allclose(out["flow_given_motion"][1].numpy(), p["flow"], atol=0.02)
     np.testing.assert_allclose(out["flow"][2].numpy(), p["motion"] * p["flow"], atol=0.02)
-    np.testing.assert_allclose(out["entropy"][0].numpy(), p["entropy"], atol=0.02)
+    np.testing.assert_allclose(out["entropy_given_motion"][0].numpy(), p["entropy"], atol=0.02)
+    np.testing.assert_allclose(out["entropy"][0].numpy(), p["motion"] * p["entropy"], atol=0.02)
     if bins:  # the centre of the most likely bin
         a = p["direction"].argmax(axis=0) * (2 * np.pi / bins)
         expect = np.stack([np.cos(a), np.sin(a)])
@@ -127,8 +128,10 @@ def test_the_gated_loss_reads_flow_given_motion_on_motion_cells_only():
            "direction": torch.rand(b, 2, h, w) * valid[:, None], "valid": valid}
     motion = torch.full((b, h, w), 0.3)
     cond = torch.rand(b, h, w)
+    ent = torch.rand(b, h, w)
     pred = {"motion": motion, "flow_given_motion": cond, "flow": motion * cond,
-            "entropy": torch.rand(b, h, w), "direction": torch.rand(b, 2, h, w)}
+            "entropy_given_motion": ent, "entropy": motion * ent,
+            "direction": torch.rand(b, 2, h, w)}
     total, parts = egomod_loss(pred, tgt)
     # BCE of a constant 0.3 against the motion mask, by hand
     v = valid.float()
@@ -140,6 +143,9 @@ def test_the_gated_loss_reads_flow_given_motion_on_motion_cells_only():
     assert float(parts2["flow_huber"]) == pytest.approx(float(parts["flow_huber"]))
     assert float(total) == pytest.approx(sum(float(parts[k]) for k in
                                              ("motion", "flow", "entropy", "direction")))
+    # the entropy terms read the entropy given motion, not the expected entropy
+    _, parts3 = egomod_loss(dict(pred, entropy=pred["entropy"] + 0.3), tgt)
+    assert float(parts3["entropy"]) == pytest.approx(float(parts["entropy"]))
 
 
 def test_fit_prior_by_hand():

@@ -40,3 +40,19 @@ def test_the_office_model_is_small_and_its_clips_come_from_unseen_scenes():
             scene = json.loads(str(z["meta"]))["scene"]
         assert scene in p.checkpoint["splits"]["test"]
         assert scene not in p.checkpoint["splits"]["train"]
+
+
+def test_the_hospital_model_predicts_on_the_hospital_grid_from_detections():
+    from egomod.maps import Site
+
+    grid = Site.load("hospital").occupancy.grid
+    p = Predictor.from_checkpoint(MAPS / "hospital" / "egomod_world_10s.pt", grid=grid)
+    assert p.encoder.name == "detections" and p.checkpoint["horizon_s"] == 10.0
+    assert not set(p.checkpoint["splits"]["test"]) & set(p.checkpoint["splits"]["train"])
+    pose = [13.0, 30.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    empty = p.predict(None, pose)  # no detections: the robot saw nobody
+    # somebody walking north past the robot changes the prediction
+    ego = np.array([[0.25 * k, 13.0, 29.0 + 0.3 * k, np.pi / 2] for k in range(5)])
+    seen = p.predict(None, pose, ego=ego)
+    assert empty.grid == grid == seen.grid
+    assert not np.allclose(empty.flow, seen.flow)
