@@ -6,13 +6,16 @@
 #   preset) for the 10 s and the 20 s horizon -> evaluate on the 20 held-out test scenes ->
 #   tables in benchmarks/results/hospital/.
 # Usage: bash examples/reproduce_paper.sh [WORK_DIR]   (default: runs/reproduce)
-# Coarser than the paper, to fit ~60 min on 2 cores: 60 clips per scene every 3 s, EPOCHS=3
-# epochs per horizon (the paper: 50); EPOCHS, LR, SCENES override.
+# Coarser than the paper, to fit ~60 min on 2 cores: 60 clips per scene every 3 s, EPOCHS=2
+# epochs per horizon (the paper: 50); EPOCHS, LR, SCENES override. Estimated from its parts
+# (not yet run end to end): simulate ~10 min (589 s measured), train 14-20 min per horizon
+# (600 steps per epoch at the 1.0-1.5 steps/s measured on an otherwise idle machine),
+# evaluate ~12 min: 50-62 min.
 # Every step's wall time is printed and written to WORK_DIR/timings.txt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work="${1:-runs/reproduce}"
-epochs="${EPOCHS:-3}"
+epochs="${EPOCHS:-2}"
 lr="${LR:-2e-3}"
 scenes="${SCENES:-200}"
 mkdir -p "$work"
