@@ -14,7 +14,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from egomod.maps import Site
 from flowplan import Costmap, plan
