@@ -577,9 +577,9 @@ def train(
         if model_cfg.prior and not resume and len(val_idx):
             # the untrained model *is* the prior: an epoch must beat it to become best.pt
             best = _evaluate_loss(model, data, val_idx, 32, loss_cfg, dist.device)["loss"]
+            payload_base["prior_val_loss"] = best  # every checkpoint of the run records it
             if dist.main:
                 save_checkpoint(out / "best.pt", {**payload_base, "epoch": -1, "history": [],
-                                                  "prior_val_loss": best,
                                                   "model_state": model.state_dict(),
                                                   "optimizer_state": None,
                                                   "scheduler_state": None})

@@ -271,3 +271,20 @@ def test_schedule_defaults_follow_the_preset():
     cfg = TrainConfig(epochs=3, lr=5e-4)
     assert (cfg.epochs, cfg.lr) == (3, 5e-4)
     assert TrainConfig.from_dict(cfg.to_dict()) == cfg  # the resolved values round-trip
+
+
+@pytest.mark.parametrize("lr", [1e-3, 5.0])
+def test_a_prior_model_is_best_only_where_it_beats_its_prior(tiny_data, tmp_path, lr):
+    run = tmp_path / "world"
+    train(tiny_data, run, TrainConfig(horizon_s=3.0, preset="world", epochs=2, batch_size=4,
+                                      lr=lr), progress=False)
+    best = torch.load(run / "best.pt", map_location="cpu", weights_only=False)
+    prior = best["prior_val_loss"]
+    history = torch.load(run / "checkpoint.pt", map_location="cpu",
+                         weights_only=False)["history"]
+    val = [h["val_loss"] for h in history]
+    if min(val) < prior:  # the best epoch beat the prior
+        assert best["epoch"] == int(np.argmin(val))
+    else:  # no epoch did (a wild learning rate): best.pt is the untrained prior model
+        assert best["epoch"] == -1 and best["history"] == []
+    assert best["optimizer_state"] is None
