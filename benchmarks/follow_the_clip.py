@@ -92,14 +92,13 @@ def twin_dataset(ds, out: Path, *, workers: int) -> Path:
     return out / "twin_data"
 
 
-def evaluate_set(ds, predictor, mean_mod, horizon_s, truth, *, min_people, site, errands,
-                 gates) -> list[dict]:
-    """One row per scene of ``ds`` (its test scenes, or all for the twin dataset)."""
+def evaluate_set(ds, scenes, predictor, mean_mod, horizon_s, truth, *, min_people, site,
+                 errands, gates) -> list[dict]:
+    """One row per scene of ``scenes`` (the test scenes of ``ds``, or every twin)."""
     from egomod.encoders import encode_dataset, load_features
     from egomod.mod import MapOfDynamics
 
     key = ds.config.horizon_key(horizon_s)
-    scenes = ds.splits["test"] if "twin" not in ds.path.name else ds.scenes
     encode_dataset(ds.path, predictor.encoder, progress=False, scenes=scenes)
     mean_routes = routes(site, mean_mod, errands, gates)
     rows = []
@@ -161,8 +160,8 @@ def main() -> int:
             "entropy_scale": ds.manifest["normalisation"]["entropy_scale"]}
     mean_mod = mod_from_normalised(mm, grid=ds.grid(), normalisation=norm, bins=ds.config.bins)
     kw = dict(min_people=args.min_people, site=site.name, errands=spec["errands"], gates=gates)
-    rows = (evaluate_set(ds, predictor, mean_mod, args.horizon, truth, **kw)
-            + evaluate_set(twins, predictor, mean_mod, args.horizon, truth, **kw))
+    rows = (evaluate_set(ds, ds.splits["test"], predictor, mean_mod, args.horizon, truth, **kw)
+            + evaluate_set(twins, twins.scenes, predictor, mean_mod, args.horizon, truth, **kw))
     pairs = sum(r["pairs"] for r in rows)
     ego = sum(r["egomod_agree"] for r in rows) / max(pairs, 1)
     mean = sum(r["mean_agree"] for r in rows) / max(pairs, 1)

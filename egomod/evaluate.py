@@ -104,14 +104,12 @@ def test_scenes(ds) -> list[str]:
     return scenes
 
 
-def _methods(ds, horizon_s: float, predictor, inputs: dict, mean_mod) -> dict[str, dict]:
-    from egomod.baselines import LocalStefMap
-
+def _methods(predictor, inputs: dict, mean_mod, stefmap) -> dict[str, dict]:
     k = len(inputs["poses"])
     out = {
         "Mean-MoD": mean_mod.predict(k),
-        "Local-StefMap": LocalStefMap.for_dataset(ds, horizon_s).predict_batch(
-            inputs["ego"], inputs["ego_offsets"], inputs["fov"]),
+        "Local-StefMap": stefmap.predict_batch(inputs["ego"], inputs["ego_offsets"],
+                                               inputs["fov"]),
     }
     if predictor is not None:
         out["EgoMoD (ours)"] = _predict_tokens(predictor.model, inputs["tokens"], inputs["poses"])
@@ -133,7 +131,7 @@ def table1(ds, predictors: dict[float, object], *, progress: bool = False) -> li
     """Rows of Table I: every horizon × {local, global} × method, each the mean (and the
     standard deviation, ``<metric>_sd``) over the held-out test scenes of the per-scene score
     (a scene's score: the mean over its clips)."""
-    from egomod.baselines import MeanMoD
+    from egomod.baselines import LocalStefMap, MeanMoD
     from egomod.encoders import encode_dataset
 
     scenes = test_scenes(ds)
@@ -143,10 +141,11 @@ def table1(ds, predictors: dict[float, object], *, progress: bool = False) -> li
         enc = pred.encoder if pred is not None else _default_encoder()
         encode_dataset(ds.path, enc, progress=False, scenes=scenes)
         mean_mod = MeanMoD().fit_dataset(ds, float(h))
+        stefmap = LocalStefMap.for_dataset(ds, float(h))
         per: dict[tuple[str, str], list[dict]] = {}
         for s in _progress(scenes, progress, f"Table I, {h:g} s"):
             inputs = _scene_inputs(ds, enc, float(h), s)
-            methods = _methods(ds, float(h), pred, inputs, mean_mod)
+            methods = _methods(pred, inputs, mean_mod, stefmap)
             for scope, mask in (("Local", inputs["fov"]), ("Global", None)):
                 for method, maps in methods.items():
                     m = evaluate_maps(maps, inputs["gt"], mask=mask, scale=SCALE)
@@ -185,7 +184,7 @@ def _ood_clip(encoder, frame_size) -> np.ndarray:
     return encoder.encode(frames)
 
 
-def _empty_clip_tokens(encoder, inputs: dict, frame_size) -> np.ndarray | None:
+def _empty_clip_tokens(encoder, inputs: dict) -> np.ndarray | None:
     """Tokens of a clip in which the robot sees nobody: for a world encoder, the scene's
     first clip with its person detections removed; ``None`` for a video encoder (it uses
     the test clip with the least image motion instead)."""
@@ -205,14 +204,15 @@ ABLATIONS = ("baseline", "vision: no_motion", "vision: motion", "vision: other s
 video encoder (``flowstats``, ``vjepa2``)."""
 
 
-def _ablation_inputs(ds, predictor, inputs: dict, other: dict, rng) -> dict[str, tuple]:
+def _ablation_inputs(ds, predictor, inputs: dict, other_tokens: np.ndarray, rng
+                     ) -> dict[str, tuple]:
     """Each ablation's (tokens, poses) for one test scene."""
     tokens, poses = inputs["tokens"], inputs["poses"]
     k = len(poses)
     enc = predictor.encoder
     n_ego = np.diff(inputs["ego_offsets"])
     idx_motion = int(np.argmax(n_ego))
-    empty = _empty_clip_tokens(enc, inputs, predictor.frame_size)
+    empty = _empty_clip_tokens(enc, inputs)
     if empty is None:
         # image motion of each clip: |tokens| of flowstats' motion channels 0-8
         motion = np.abs(tokens[..., :9]).sum(axis=(1, 2))
@@ -230,8 +230,7 @@ def _ablation_inputs(ds, predictor, inputs: dict, other: dict, rng) -> dict[str,
         "vision: no_motion": (np.repeat(empty[None], k, 0), poses),
         "vision: motion": (np.repeat(tokens[idx_motion][None], k, 0), poses),
         # each clip's tokens from a clip of another test scene (another crowd), same pose
-        "vision: other scene": (other["tokens"][rng.integers(0, len(other["tokens"]), k)],
-                                poses),
+        "vision: other scene": (other_tokens[rng.integers(0, len(other_tokens), k)], poses),
     }
     if "frames" in enc.inputs and inputs["frames"] is not None:
         last = inputs["frames"][idx_motion, -1]
@@ -254,7 +253,7 @@ def table2(ds, predictor, horizon_s: float, *, seed: int = 0, progress: bool = F
     (``<metric>_effect``: mean change / standard deviation of the change, the paired
     Cohen's d_z; |d| ≥ 0.8 is a large effect).
     """
-    from egomod.encoders import encode_dataset
+    from egomod.encoders import encode_dataset, load_features
 
     scenes = test_scenes(ds)
     encode_dataset(ds.path, predictor.encoder, progress=False, scenes=scenes)
@@ -263,10 +262,10 @@ def table2(ds, predictor, horizon_s: float, *, seed: int = 0, progress: bool = F
     per: dict[str, list[dict]] = {}
     for i, s in enumerate(_progress(scenes, progress, "Table II")):
         inputs = _scene_inputs(ds, predictor.encoder, horizon_s, s, frames=frames)
-        other_scene = scenes[(i + 1) % len(scenes)] if len(scenes) > 1 else s
-        other = {"tokens": inputs["tokens"]} if other_scene == s else _scene_inputs(
-            ds, predictor.encoder, horizon_s, other_scene)
-        for name, (t, p) in _ablation_inputs(ds, predictor, inputs, other, rng).items():
+        other = scenes[(i + 1) % len(scenes)]  # the scene itself if it is the only one
+        other_tokens = load_features(ds.path, predictor.encoder, other)
+        for name, (t, p) in _ablation_inputs(ds, predictor, inputs, other_tokens,
+                                             rng).items():
             m = evaluate_maps(_predict_tokens(predictor.model, t.astype(np.float32),
                                               p.astype(np.float32)), inputs["gt"], scale=SCALE)
             per.setdefault(name, []).append(m)

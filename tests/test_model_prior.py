@@ -76,11 +76,12 @@ def test_the_site_wide_maps_carry_one_token_to_the_whole_map():
         out = m(tok, torch.zeros(2, 7) + torch.tensor([0, 0, 0, 0, 0, 0, 1.0]))
     far = (slice(SHAPE[0] - 3, None), slice(SHAPE[1] - 3, None))  # the opposite corner
     diff = (out["direction_logits"][1] - out["direction_logits"][0])[:, far[0], far[1]]
-    assert diff.abs().max() > 1e-3
     with torch.no_grad():
         m.global_bank.zero_()
         out0 = m(tok, torch.zeros(2, 7) + torch.tensor([0, 0, 0, 0, 0, 0, 1.0]))
-    assert out0["direction_logits"].shape == (2, 8, *SHAPE)
+    diff0 = (out0["direction_logits"][1] - out0["direction_logits"][0])[:, far[0], far[1]]
+    # without the maps the far corner hears of the token only through the near-zero heads
+    assert diff.abs().max() > 1e-3 and diff.abs().max() > 100 * diff0.abs().max()
 
 
 def test_direction_bin_loss_by_hand():

@@ -27,7 +27,6 @@ detection says the place was empty during the clip.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -142,24 +141,16 @@ class DetectionsEncoder(VideoEncoder):
             raise InvalidArgumentError("detections: non-finite detection rows")
         n = self.tokens
         out = np.zeros((n, self.dim), dtype=np.float32)
-        tok = self.world.token_of(det[:, 1], det[:, 2])
-        keep = tok >= 0
-        tok, alpha = tok[keep], det[keep, 3]
-        if len(tok):
-            b = np.floor(np.mod(alpha + math.pi / BINS, 2 * math.pi) / (2 * math.pi / BINS))
-            b = np.minimum(b.astype(np.int64), BINS - 1)
-            hist = np.bincount(tok * BINS + b, minlength=n * BINS).reshape(n, BINS)
-            total = hist.sum(axis=1)
-            c = np.bincount(tok, np.cos(alpha), minlength=n)
-            s = np.bincount(tok, np.sin(alpha), minlength=n)
-            mean_c = np.divide(c, total, out=np.zeros(n), where=total > 0)
-            mean_s = np.divide(s, total, out=np.zeros(n), where=total > 0)
-            out[:, :BINS] = np.log1p(hist)
-            out[:, BINS] = np.log1p(total)
-            out[:, BINS + 1] = mean_c
-            out[:, BINS + 2] = mean_s
-            out[:, BINS + 3] = np.hypot(mean_c, mean_s)
-            out[:, BINS + 4] = c
-            out[:, BINS + 5] = s
+        pool = self.world.heading_pool(det[:, 1], det[:, 2], det[:, 3], bins=BINS)
+        total, c, s = pool["count"], pool["sum_cos"], pool["sum_sin"]
+        mean_c = np.divide(c, total, out=np.zeros(n), where=total > 0)
+        mean_s = np.divide(s, total, out=np.zeros(n), where=total > 0)
+        out[:, :BINS] = np.log1p(pool["hist"])
+        out[:, BINS] = np.log1p(total)
+        out[:, BINS + 1] = mean_c
+        out[:, BINS + 2] = mean_s
+        out[:, BINS + 3] = np.hypot(mean_c, mean_s)
+        out[:, BINS + 4] = c
+        out[:, BINS + 5] = s
         out[:, BINS + 6:] = self.world.context(frame_poses)
         return out

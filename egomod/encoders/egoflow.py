@@ -267,25 +267,17 @@ class EgoFlowEncoder(VideoEncoder):
         det = self.flow_detections(clip, frame_poses)
         n = self.tokens
         out = np.zeros((n, self.dim), dtype=np.float32)
-        tok = self.world.token_of(det[:, 0], det[:, 1]) if len(det) else np.zeros(0, np.int64)
-        keep = tok >= 0
-        tok, alpha, speed = tok[keep], det[keep, 2], det[keep, 3]
-        if len(tok):
-            b = np.floor(np.mod(alpha + math.pi / BINS, 2 * math.pi) / (2 * math.pi / BINS))
-            b = np.minimum(b.astype(np.int64), BINS - 1)
-            hist = np.bincount(tok * BINS + b, minlength=n * BINS).reshape(n, BINS)
-            total = hist.sum(axis=1)
-            c = np.bincount(tok, np.cos(alpha), minlength=n)
-            s = np.bincount(tok, np.sin(alpha), minlength=n)
-            sp = np.bincount(tok, speed, minlength=n)
-            div = np.maximum(total, 1)
-            out[:, :BINS] = np.log1p(hist)
-            out[:, BINS] = np.log1p(total)
-            out[:, BINS + 1] = c / div
-            out[:, BINS + 2] = s / div
-            out[:, BINS + 3] = c
-            out[:, BINS + 4] = s
-            out[:, BINS + 5] = sp / div
+        pool = self.world.heading_pool(det[:, 0], det[:, 1], det[:, 2], bins=BINS)
+        total, c, s = pool["count"], pool["sum_cos"], pool["sum_sin"]
+        sp = np.bincount(pool["token"], det[pool["keep"], 3], minlength=n)
+        div = np.maximum(total, 1)
+        out[:, :BINS] = np.log1p(pool["hist"])
+        out[:, BINS] = np.log1p(total)
+        out[:, BINS + 1] = c / div
+        out[:, BINS + 2] = s / div
+        out[:, BINS + 3] = c
+        out[:, BINS + 4] = s
+        out[:, BINS + 5] = sp / div
         out[:, BINS + 6:] = self.world.context(frame_poses)
         return out
 

@@ -95,6 +95,38 @@ class WorldTokens:
         out[inside] = self.cell_token[i[inside], j[inside]]
         return out
 
+    def heading_pool(self, x, y, alpha, *, bins: int = 8) -> dict[str, np.ndarray]:
+        """Pool world-frame headings onto the tokens (what both world encoders start from).
+
+        Parameters
+        ----------
+        x, y, alpha : array_like, shape (n,)
+            Positions [m] and headings [rad] of ``n`` detections; those off the map are
+            dropped.
+        bins : int
+            Heading bins (bin ``b`` centred on ``b·2π/bins``, :func:`egomod.mod.direction_bins`).
+
+        Returns
+        -------
+        dict
+            ``hist`` (N, bins) counts per heading bin, ``count`` (N,), ``sum_cos``,
+            ``sum_sin`` (N,) float64, and ``token`` (k,), ``keep`` (n,) bool: the token of
+            each kept detection and which were kept (to pool further per-detection values).
+        """
+        from egomod.mod import direction_bins
+
+        n = self.tokens
+        x, y, alpha = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, alpha))
+        tok = self.token_of(x, y) if len(x) else np.zeros(0, np.int64)
+        keep = tok >= 0
+        tok, alpha = tok[keep], alpha[keep]
+        b = direction_bins(alpha, bins) if len(tok) else np.zeros(0, np.int64)
+        hist = np.bincount(tok * bins + b, minlength=n * bins).reshape(n, bins)
+        return {"hist": hist, "count": hist.sum(axis=1),
+                "sum_cos": np.bincount(tok, np.cos(alpha), minlength=n),
+                "sum_sin": np.bincount(tok, np.sin(alpha), minlength=n),
+                "token": tok, "keep": keep}
+
     def context(self, frame_poses: np.ndarray) -> np.ndarray:
         """The :data:`CONTEXT_CHANNELS` of one clip, ``(N, 2)`` float32.
 
