@@ -5,7 +5,7 @@
    (``Costmap.to_networkx()``, same octile heuristic), and vs a pure-Python ``heapq`` A*
    (flat arrays, lazy deletion; the design alternative, kept here as the reference). Costs must
    agree to 1e-9; target: ≥ 20× networkx.
-2. **nav2 warehouse** (``shared/data/nav2_maps/warehouse.yaml``, 1674 × 1006 cells at 0.03 m,
+2. **nav2 warehouse** (``data/nav2_maps/warehouse.yaml``, 1674 × 1006 cells at 0.03 m,
    robot radius 0.3 m): corner to corner of the largest free component. Target: A* ≤ 1 s
    median. ``scipy.sparse.csgraph.dijkstra`` from the start (whole map, compiled) is the
    reference.
@@ -37,7 +37,7 @@ from flowplan.costmap import MOVE_DI, MOVE_DJ
 from flowplan.planners.astar import astar_cells
 
 REPO = Path(__file__).resolve().parent.parent
-WAREHOUSE = REPO.parent / "shared" / "data" / "nav2_maps" / "warehouse.yaml"
+WAREHOUSE = REPO / "data" / "nav2_maps" / "warehouse.yaml"  # shipped, data/README.md
 SQRT2 = math.sqrt(2.0)
 
 # Synthetic hospital circulation: up the central corridor into the day room, back down a

@@ -93,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
         "in a random sense (both senses occur, balanced) and splits a random number of people "
         "among them. Writes DIR/<site>_s<seed>_<k>.yaml and DIR/family.json.",
     )
-    g.add_argument("--site", required=True, help="site name or folder")
+    g.add_argument("--site", required=True,
+                   help="shipped site name, or a site folder as a path (./my_site)")
     g.add_argument("--count", required=True, type=int, metavar="N", help="number of scenes")
     g.add_argument("--seed", type=int, default=0, help="seed of the family (default 0)")
     g.add_argument("--out", required=True, type=Path, metavar="DIR")
@@ -108,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
         "same folder resumes an interrupted run.",
     )
     s.add_argument("--site", default=None,
-                   help="site name or folder (default: the config's, else hospital)")
+                   help="shipped site name, or a site folder as a path (./my_site); "
+                        "default: the config's, else hospital")
     s.add_argument("--out", required=True, type=Path,
                    help="dataset folder (or the .rrd file with --preview)")
     s.add_argument("--scenes", nargs="+", metavar="SCENE", help="scene names (default: all)")
@@ -168,6 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lr", type=_positive_float, default=None)
     t.add_argument("--seed", type=int, default=None)
     t.add_argument("--resume", action="store_true", help="continue RUN_DIR/checkpoint.pt")
+    t.add_argument("--force", action="store_true",
+                   help="start over in a RUN_DIR that holds a run (its run files are removed)")
     t.add_argument("--ddp", action="store_true",
                    help="one process of a torchrun group (gloo on CPU, NCCL on GPUs)")
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -248,7 +252,8 @@ def _cmd_train(args) -> int:
         if args.threads < 1:
             raise InvalidArgumentError(f"--threads must be >= 1, got {args.threads}")
         torch.set_num_threads(args.threads)
-    row = train(args.data, args.out, config, resume=args.resume, ddp=args.ddp)
+    row = train(args.data, args.out, config, resume=args.resume, force=args.force,
+                ddp=args.ddp)
     if not args.ddp or int(__import__("os").environ.get("RANK", "0")) == 0:
         print(f"trained {config.epochs} epochs: train loss {row['train_loss']:.4f}, "
               f"val loss {row['val_loss']:.4f}, val flow MAE {row['val_flow_mae']:.4f}; "
@@ -268,6 +273,7 @@ def _parse_pose(text: str):
 
 
 def _cmd_predict(args) -> int:
+    from egomod.paths import portable_path
     from egomod.predict import Predictor, read_clip, read_frames_dir, read_video
 
     pred = Predictor.from_checkpoint(args.checkpoint)
@@ -286,7 +292,7 @@ def _cmd_predict(args) -> int:
     if pose is None:
         raise InvalidArgumentError(f"{what}: no pose stored; give --pose x,y,z,qx,qy,qz,qw")
     mod = pred.predict(frames, pose, **extra)
-    mod.metadata["input"] = what
+    mod.metadata["input"] = portable_path(what)  # as given; a shipped clip as maps/<site>/..
     mod.save(args.out)
     print(f"predicted from {what} with {args.checkpoint} "
           f"(site {pred.checkpoint.get('site')}, horizon {pred.checkpoint.get('horizon_s'):g} s)")
@@ -330,9 +336,16 @@ def _cmd_cameras(args) -> int:
             f"{'-':>12s}"
         print(f"{name:10s} {sc[f'{name}_js']:8.2f} {sc[f'{name}_bhattacharyya']:14.2f} {ang}")
     if args.json is not None:
+        doc = {"site": args.site, "scene": scene, "duration_s": args.duration,
+               "seed": args.seed, "coverage": exp.coverage, **sc}
+        try:  # strict JSON: an Infinity/NaN would be read as a score by the next tool
+            text = json.dumps(doc, indent=1, allow_nan=False)
+        except ValueError:
+            bad = [k for k, v in doc.items() if isinstance(v, float) and not math.isfinite(v)]
+            raise InvalidArgumentError(
+                f"{args.json}: not written, score(s) {bad} are not finite") from None
         with atomic_write(args.json, "w") as fh:
-            json.dump({"site": args.site, "scene": scene, "duration_s": args.duration,
-                       "seed": args.seed, "coverage": exp.coverage, **sc}, fh, indent=1)
+            fh.write(text)
     if args.plot is not None:
         from egomod.maps import OccupancyMap
         from egomod.paths import resolve_site

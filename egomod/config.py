@@ -7,11 +7,14 @@ file's, a checkpoint's), refusing unknown keys and naming where the mapping came
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Mapping
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, TypeVar
+
+import yaml
 
 from egomod.errors import ConfigError
 from egomod.io import one_line
@@ -43,17 +46,60 @@ def from_mapping(cls: type[T], d: Any, *, where: str, required: tuple[str, ...] 
         raise ConfigError(f"{where}: {exc}") from None
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    """A mapping of a YAML text repeats a key (PyYAML alone would keep the last silently).
+
+    ``args`` are ``(key, first_line, second_line)``, lines counted from 1.
+    """
+
+    def __str__(self) -> str:
+        key, first, second = self.args
+        return f"key {key!r} is given twice (lines {first} and {second})"
+
+
+@functools.cache
+def unique_key_loader(strings: bool):
+    """PyYAML's safe loader (or, with ``strings``, its all-text base loader) that refuses a
+    repeated key in a mapping, which PyYAML would otherwise let the last one win silently.
+
+    ``yaml.load(text, Loader=unique_key_loader(False))`` raises :class:`DuplicateKeyError`
+    (a ``yaml.YAMLError``) on a repeat.
+    """
+    base = yaml.BaseLoader if strings else yaml.SafeLoader
+
+    class Loader(base):
+        def construct_mapping(self, node, deep=False):
+            seen: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":  # '<<' merges are no repeats
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                line = key_node.start_mark.line + 1
+                try:
+                    if key in seen:
+                        raise DuplicateKeyError(key, seen[key], line)
+                    seen[key] = line
+                except TypeError:  # an unhashable key: PyYAML reports it itself
+                    break
+            return super().construct_mapping(node, deep=deep)
+
+    return Loader
+
+
 def load_yaml_mapping(path: str | os.PathLike, *, what: str = "config",
-                      error: type[Exception] = ConfigError) -> dict:
+                      error: type[Exception] = ConfigError, strings: bool = False) -> dict:
     """The mapping in a YAML file (an empty file is ``{}``); one-line errors naming the file.
 
-    ``error`` is the exception class raised (a site file raises ``MapFormatError``).
+    ``error`` is the exception class raised (a site file raises ``MapFormatError``). A key
+    repeated in one mapping is an error naming the key and both lines. With ``strings``, every
+    scalar stays text (YAML's failsafe schema) for a caller that converts values the way
+    another reader does (nav2's yaml-cpp reads ``3e-1`` as a number, PyYAML as text).
     """
-    import yaml
-
     path = Path(path)
     try:
-        d = yaml.safe_load(path.read_text(encoding="utf-8"))
+        d = yaml.load(path.read_text(encoding="utf-8"), Loader=unique_key_loader(strings))
+    except DuplicateKeyError as exc:
+        raise error(f"{path}: {exc}; remove or rename one") from None
     except FileNotFoundError:
         raise error(f"{what} file {path} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -43,3 +43,25 @@ class DatasetError(EgoModError):
 
 class CheckpointError(EgoModError):
     """A checkpoint is truncated, of another version or for another site's grid."""
+
+
+class LockedError(EgoModError):
+    """An output folder is being written by another process (it holds the folder's lock)."""
+
+
+class WriteError(EgoModError, OSError):
+    """A file cannot be written; the message and ``filename`` name the destination.
+
+    Also an :class:`OSError` (``errno``, ``strerror``, ``filename``), so callers that catch
+    OS errors keep working; ``str()`` is the one-line message, not OSError's ``[Errno n]``.
+    """
+
+    def __init__(self, message: str, errno: int | None, strerror: str | None, filename: str):
+        super().__init__(errno, strerror, filename)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+    def __reduce__(self):  # OSError pickles its args only; the message is needed too
+        return (type(self), (self.message, self.errno, self.strerror, self.filename))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +26,92 @@ from egomod.errors import GridError
 
 DEFAULT_RESOLUTION = 0.30
 """Default cell side in metres (the paper's grid cell size, Table III)."""
+
+MAX_CELLS = 20_000_000
+"""The cell budget: the most cells a grid (or a decoded map image) may have.
+
+Checked before anything is allocated, so an absurd grid (a resolution of 0.1 mm, one point
+a thousand kilometres away, an image header claiming 100000 x 100000 pixels) is refused in
+one line instead of failing with ``MemoryError``. The largest consumer of a grid is the
+planner's costmap: about :data:`BYTES_PER_CELL` = 512 bytes per cell at its peak (8 float64
+layers of 8 moves each: multipliers, edge costs and their temporaries, the A* slot tables;
+measured: 493 bytes per cell planning on a 2000 x 2000 map with a MoD). On the 24 GB machine
+this project targets, 20 M cells x 512 B = 10.2 GB leaves room for the OS and a second job;
+50 M cells would need 25.6 GB, more than the machine has. A 4472 x 4472 map fits, a nav2 map
+of 6000 x 6000 (36 M cells, 18.4 GB) is refused up front.
+
+The environment variable ``EGOMOD_MAX_CELLS`` (a whole number of cells) overrides it, e.g.
+``EGOMOD_MAX_CELLS=40000000`` on a 64 GB machine; see :func:`max_cells`.
+"""
+
+MAX_CELLS_ENV = "EGOMOD_MAX_CELLS"
+"""The environment variable that overrides :data:`MAX_CELLS`."""
+
+BYTES_PER_CELL = 512
+"""Peak memory [bytes] a costmap needs per grid cell (see :data:`MAX_CELLS`)."""
+
+
+def max_cells() -> int:
+    """The cell budget in force: ``$EGOMOD_MAX_CELLS`` if set, else :data:`MAX_CELLS`.
+
+    Read on every call, so a test (or a long-lived process) can change it.
+
+    Raises
+    ------
+    GridError
+        When the environment variable is not a whole number >= 1 (``5e7`` is accepted).
+    """
+    text = os.environ.get(MAX_CELLS_ENV, "").strip()
+    if not text:
+        return int(MAX_CELLS)
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v >= 1 and v == int(v)):
+        raise GridError(f"{MAX_CELLS_ENV} must be a whole number of cells >= 1, got {text!r}")
+    return int(v)
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes in decimal units: ``'18.4 GB'``, ``'512 B'``."""
+    for unit, size in (("EB", 1e18), ("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6),
+                       ("kB", 1e3)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def check_cell_budget(rows: int, cols: int, what: str = "grid", *,
+                      shape: str | None = None) -> None:
+    """Refuse a ``rows x cols`` raster above the cell budget (:func:`max_cells`).
+
+    Parameters
+    ----------
+    rows, cols
+        The raster's shape (Python integers: they may be far beyond int64 here).
+    what
+        Names the raster in the message (``"grid"``, ``"map image m.pgm"``).
+    shape
+        The shape as the message gives it (default ``"R rows x C columns"``; an image says
+        ``"W x H pixels"``).
+
+    Raises
+    ------
+    GridError
+        One line: the shape, the cell count, the memory a costmap of it would need
+        (:data:`BYTES_PER_CELL` per cell) and how to raise the budget.
+    """
+    cells = int(rows) * int(cols)
+    limit = max_cells()
+    if cells > limit:
+        shape = shape or f"{rows} rows x {cols} columns"
+        raise GridError(
+            f"{what} of {shape} = {cells:,} cells exceeds the cell budget of "
+            f"{limit:,} cells (a costmap of it needs about {format_bytes(cells * BYTES_PER_CELL)}"
+            f" at {BYTES_PER_CELL} B per cell); use a coarser resolution or a smaller area, or "
+            f"raise the budget with {MAX_CELLS_ENV}=N if this machine has the memory"
+        )
 
 
 @dataclass(frozen=True)
@@ -38,7 +125,8 @@ class GridSpec:
     resolution
         Cell side in metres, finite and > 0.
     shape
-        ``(rows, cols)``, both positive integers.
+        ``(rows, cols)``, both positive integers, with at most :func:`max_cells` cells
+        (the cell budget, :data:`MAX_CELLS`).
 
     Examples
     --------
@@ -75,6 +163,7 @@ class GridSpec:
         for name, v in (("rows", rows), ("cols", cols)):
             if isinstance(v, bool) or int(v) != v or int(v) <= 0:
                 raise GridError(f"grid {name} must be a positive integer, got {v!r}")
+        check_cell_budget(int(rows), int(cols))
         # Normalise the types so that equality and hashing compare values, not types.
         object.__setattr__(self, "origin", (x0, y0))
         object.__setattr__(self, "resolution", r)
@@ -93,7 +182,8 @@ class GridSpec:
         """The smallest grid with origin ``(xmin, ymin)`` whose cells cover the rectangle.
 
         ``shape`` is ``ceil((max - min) / resolution)`` per axis (at least one cell), so the
-        far edge may overhang the rectangle by less than one cell.
+        far edge may overhang the rectangle by less than one cell. A shape above the cell
+        budget (:func:`max_cells`) is a :class:`GridError` that says what it would need.
         """
         for name, v in (("xmin", xmin), ("ymin", ymin), ("xmax", xmax), ("ymax", ymax)):
             if not math.isfinite(float(v)):
@@ -106,8 +196,15 @@ class GridSpec:
         if not (math.isfinite(float(resolution)) and resolution > 0):
             raise GridError(f"grid resolution must be finite and > 0 m, got {resolution!r}")
         # The small tolerance keeps 3.0 / 0.3 from becoming 11 cells through rounding.
-        cols = max(1, math.ceil((xmax - xmin) / resolution - 1e-9))
-        rows = max(1, math.ceil((ymax - ymin) / resolution - 1e-9))
+        fx, fy = (xmax - xmin) / resolution, (ymax - ymin) / resolution
+        if not (math.isfinite(fx) and math.isfinite(fy)):  # e.g. 1e308 m at 0.1 m: no int
+            raise GridError(
+                f"grid bounds x [{xmin}, {xmax}], y [{ymin}, {ymax}] m at resolution "
+                f"{resolution} m give more cells than a float can count (cell budget "
+                f"{max_cells():,} cells)"
+            )
+        cols = max(1, math.ceil(fx - 1e-9))
+        rows = max(1, math.ceil(fy - 1e-9))
         return cls(origin=(xmin, ymin), resolution=resolution, shape=(rows, cols))
 
     # ------------------------------------------------------------------ properties
@@ -187,11 +284,12 @@ class GridSpec:
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         inv = 1.0 / self.resolution
-        fx = x - self.origin[0]
-        fx *= inv
-        fy = y - self.origin[1]
-        fy *= inv
-        with np.errstate(invalid="ignore"):  # NaN compares False: not inside
+        # A point near the float limit overflows to inf (not inside); NaN compares False.
+        with np.errstate(over="ignore", invalid="ignore"):
+            fx = x - self.origin[0]
+            fx *= inv
+            fy = y - self.origin[1]
+            fy *= inv
             inside = (fx >= 0) & (fx < self.cols) & (fy >= 0) & (fy < self.rows)
             # fx ∈ [0, cols) inside, so truncation is the floor; outside values are don't-care.
             j = fx.astype(np.int64)

@@ -23,10 +23,13 @@ Regenerate a site's committed raster after editing its ``site.yaml``::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
+import re
 import sys
-from collections.abc import Mapping, Sequence
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -39,7 +42,7 @@ from shapely.geometry.polygon import orient
 
 from egomod.config import load_yaml_mapping
 from egomod.errors import EgoModError, InvalidArgumentError, MapFormatError
-from egomod.grid import DEFAULT_RESOLUTION, GridSpec
+from egomod.grid import DEFAULT_RESOLUTION, GridSpec, check_cell_budget
 from egomod.io import atomic_write
 from egomod.paths import resolve_site
 
@@ -115,8 +118,61 @@ def _finite_float(v: Any, where: str) -> float:
     return float(v)
 
 
-def _load_yaml_mapping(path: Path, what: str) -> dict:
-    return load_yaml_mapping(path, what=what, error=MapFormatError)
+def _load_yaml_mapping(path: Path, what: str, *, strings: bool = False) -> dict:
+    return load_yaml_mapping(path, what=what, error=MapFormatError, strings=strings)
+
+
+# nav2 reads its map YAML with yaml-cpp, which keeps every scalar as text and converts it on
+# request (``as<double>()``: a C++ stream read of the whole text, or YAML's .inf/.nan), not
+# with YAML 1.1's implicit types: ``resolution: 3e-1`` is a number to nav2 and text to PyYAML.
+_CPP_DOUBLE = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*")
+_YAML_NON_FINITE = re.compile(r"[+-]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN)")
+# ``as<int>()``: a stream read with the base taken from the prefix (0x hex, 0 octal).
+_CPP_INT = re.compile(r"([+-]?)(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)[ \t]*")
+# ``as<bool>()``: these words in lower, UPPER or Capitalised case.
+_YAML_CPP_BOOLS = {
+    spelling: value
+    for true_word, false_word in (("y", "n"), ("yes", "no"), ("true", "false"), ("on", "off"))
+    for word, value in ((true_word, True), (false_word, False))
+    for spelling in (word, word.upper(), word.capitalize())
+}
+
+
+def _nav2_double(v: Any, where: str) -> float:
+    """A finite double from a nav2 YAML scalar, read as yaml-cpp's ``as<double>()`` reads it
+    (``0.05``, ``3e-1``, ``1E3``, ``.5``, ``+0.05``, ``5.``); ``abc``, ``.nan``, ``.inf`` and
+    ``1e999`` are refused naming ``where``."""
+    if _is_number(v):  # a caller's own number (not from the text loader)
+        text, x = repr(v), float(v)
+    elif isinstance(v, str) and _CPP_DOUBLE.fullmatch(v):
+        text, x = v, float(v)
+    elif isinstance(v, str) and _YAML_NON_FINITE.fullmatch(v.strip()):
+        text, x = v, math.nan
+    else:
+        raise MapFormatError(f"{where}: expected a finite number, got {v!r}")
+    if not math.isfinite(x):
+        raise MapFormatError(f"{where}: expected a finite number, got {text!r}")
+    return x
+
+
+def _nav2_negate(v: Any, where: str) -> bool:
+    """nav2's ``negate``: read as an integer (``as<int>()``), else as a boolean; only 0 and 1
+    are accepted of the integers (nav2 would take any non-zero value as true)."""
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, int):
+        n: int | None = v
+    elif isinstance(v, str) and (m := _CPP_INT.fullmatch(v)):
+        sign, digits = m.groups()
+        base = 16 if digits[:2].lower() == "0x" else 8 if len(digits) > 1 else 10
+        n = int(digits, base) * (-1 if sign == "-" else 1)
+    elif isinstance(v, str) and v.strip() in _YAML_CPP_BOOLS:
+        return _YAML_CPP_BOOLS[v.strip()]
+    else:
+        n = None
+    if n not in (0, 1):
+        raise MapFormatError(f"{where}: must be 0, 1, true or false, got {v!r}")
+    return bool(n)
 
 
 def _check_keys(d: Mapping, *, where: str, required: set[str], optional: set[str]) -> None:
@@ -171,6 +227,9 @@ def read_nav2_yaml(yaml_path: str | os.PathLike) -> Nav2MapYaml:
     Keys as in nav2's ``loadMapYaml``: ``image``, ``resolution``, ``origin``, ``negate``,
     ``occupied_thresh``, ``free_thresh`` are required, ``mode`` is optional (trinary). Other
     keys are ignored, as nav2 ignores them (real ROS maps carry extras such as ``name``).
+    Values are read as nav2's yaml-cpp reads them, from the text: ``resolution: 3e-1``,
+    ``1E3``, ``.5``, ``+0.05`` are numbers, ``negate`` is an integer (0 or 1 here) or a boolean
+    (``true``, ``False``, ``yes``, ``off``, ``y``, ...). A key given twice is refused.
 
     Raises
     ------
@@ -181,7 +240,7 @@ def read_nav2_yaml(yaml_path: str | os.PathLike) -> Nav2MapYaml:
         ``0 <= free_thresh < occupied_thresh <= 1``. The image file is not checked here.
     """
     path = Path(yaml_path)
-    d = _load_yaml_mapping(path, "map YAML")
+    d = _load_yaml_mapping(path, "map YAML", strings=True)  # text scalars, as in yaml-cpp
     _check_keys(d, where=str(path), required=_NAV2_REQUIRED, optional=d.keys() - _NAV2_REQUIRED)
 
     image = d["image"]
@@ -198,28 +257,24 @@ def read_nav2_yaml(yaml_path: str | os.PathLike) -> Nav2MapYaml:
         )
     mode = mode.lower()  # nav2 lower-cases the mode name
 
-    res = _finite_float(d["resolution"], f"{path}: key 'resolution'")
+    res = _nav2_double(d["resolution"], f"{path}: key 'resolution'")
     if res <= 0:
         raise MapFormatError(f"{path}: key 'resolution' must be > 0 m, got {d['resolution']!r}")
 
     origin = d["origin"]
     if not isinstance(origin, list) or len(origin) != 3:
         raise MapFormatError(f"{path}: key 'origin' must be [x, y, yaw], got {origin!r}")
-    ox, oy, yaw = (_finite_float(v, f"{path}: key 'origin'") for v in origin)
+    ox, oy, yaw = (_nav2_double(v, f"{path}: key 'origin'") for v in origin)
     if yaw != 0.0:
         raise MapFormatError(
             f"{path}: key 'origin' has yaw {yaw!r} rad; only axis-aligned maps (yaw 0) are "
             "supported (rotate the image instead)"
         )
 
-    negate = d["negate"]
-    if isinstance(negate, bool) or negate in (0, 1):
-        negate = bool(negate)
-    else:
-        raise MapFormatError(f"{path}: key 'negate' must be 0, 1, true or false, got {negate!r}")
+    negate = _nav2_negate(d["negate"], f"{path}: key 'negate'")
 
-    occ_t = _finite_float(d["occupied_thresh"], f"{path}: key 'occupied_thresh'")
-    free_t = _finite_float(d["free_thresh"], f"{path}: key 'free_thresh'")
+    occ_t = _nav2_double(d["occupied_thresh"], f"{path}: key 'occupied_thresh'")
+    free_t = _nav2_double(d["free_thresh"], f"{path}: key 'free_thresh'")
     if not (0.0 <= free_t < occ_t <= 1.0):
         raise MapFormatError(
             f"{path}: keys 'free_thresh' {free_t!r} / 'occupied_thresh' {occ_t!r} must satisfy "
@@ -231,52 +286,184 @@ def read_nav2_yaml(yaml_path: str | os.PathLike) -> Nav2MapYaml:
     )
 
 
-def _pnm_maxval(path: Path) -> int | None:
-    """``maxval`` from a P2/P3/P5/P6 header (comments allowed), ``None`` for other files.
+# ====================================================================== image files
+_PNM_WHITESPACE = b" \t\r\n\x0b\x0c"
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_HEADER_BYTES = 65536  # enough for any header and its comments
 
-    OpenCV returns PNM samples unscaled, while nav2 (GraphicsMagick) scales by ``maxval``; a
-    PGM with ``maxval`` 100 or 1000 needs this to decode like nav2.
+
+@contextlib.contextmanager
+def quiet_native_stderr() -> Iterator[list[str]]:
+    """Capture what native code (OpenCV, libpng, ffmpeg) writes to file descriptor 2.
+
+    Their warnings would otherwise print ahead of the command line's one error line. Yields a
+    list that, once the block has ended, holds the captured non-empty lines, for a message to
+    quote (:func:`native_reason`). Python's own ``sys.stderr`` is flushed first, so nothing of
+    ours is swallowed.
     """
-    with open(path, "rb") as fh:
-        head = fh.read(4096)
-    if len(head) < 2 or head[:1] != b"P" or head[1:2] not in b"2356":
-        return None
-    tokens: list[bytes] = []
-    for line in head[2:].split(b"\n"):
-        line = line.split(b"#", 1)[0]
-        tokens.extend(line.split())
-        if len(tokens) >= 3:
-            break
+    lines: list[str] = []
+    with contextlib.suppress(Exception):
+        sys.stderr.flush()
     try:
-        return int(tokens[2])
-    except (IndexError, ValueError):
-        return None
+        saved = os.dup(2)
+    except OSError:  # no fd 2 (a daemon): nothing to keep quiet
+        yield lines
+        return
+    try:
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                yield lines
+            finally:
+                os.dup2(saved, 2)
+                tmp.seek(0)
+                text = tmp.read(_HEADER_BYTES).decode("utf-8", errors="replace")
+                lines.extend(ln.strip() for ln in text.splitlines() if ln.strip())
+    finally:
+        os.close(saved)
+
+
+def native_reason(lines: Sequence[str]) -> str:
+    """The last captured native line without its logger prefixes, e.g. ``'moov atom not
+    found'`` from ``'[mov,mp4,m4a @ 0x55...] moov atom not found'``; ``''`` if none."""
+    for line in reversed(lines):
+        text = re.sub(r"^(?:\[[^\]]*\]\s*)+", "", line)  # [ERROR:0@0.01], [mov @ 0x..]
+        text = re.sub(r"^global \S+:\d+ \S+ ", "", text)  # OpenCV's "global file.cpp:296 f"
+        if text.strip():
+            return " ".join(text.split())[:200]
+    return ""
+
+
+def _pnm_header(head: bytes) -> tuple[bytes, list[int], int]:
+    """``(magic, [width, height(, maxval)], raster offset)`` of a PNM header; ValueError."""
+    magic = head[:2]
+    want = 2 if magic in (b"P1", b"P4") else 3
+    tokens: list[int] = []
+    pos = 2
+    while len(tokens) < want:
+        while pos < len(head):  # whitespace and '#' comments between the tokens
+            if head[pos] in _PNM_WHITESPACE:
+                pos += 1
+            elif head[pos:pos + 1] == b"#":
+                nl = head.find(b"\n", pos)
+                pos = len(head) if nl < 0 else nl + 1
+            else:
+                break
+        begin = pos
+        while pos < len(head) and head[pos] not in _PNM_WHITESPACE and head[pos] != ord("#"):
+            pos += 1
+        token = head[begin:pos]
+        if not token.isdigit():
+            raise ValueError(f"bad header field {token[:20]!r}" if token else "short header")
+        tokens.append(int(token))
+    return magic, tokens, pos + 1  # one whitespace byte ends the header
+
+
+def read_image_header(path: str | os.PathLike, *, what: str = "image") -> tuple[int, int,
+                                                                               int | None]:
+    """``(width, height, maxval)`` from an image file's header, before any pixel is decoded.
+
+    A PNM (PBM/PGM/PPM) or PNG header is read here; other formats through Pillow's lazy
+    ``Image.open`` when it knows them. ``maxval`` is the PNM's full-intensity value (P2, P3,
+    P5, P6; nav2's GraphicsMagick scales by it, OpenCV does not), else ``None``.
+
+    Raises
+    ------
+    MapFormatError
+        Naming ``what`` and the file: a PNM/PNG whose header is malformed, a binary PNM shorter
+        than its header says (``header says 100000x100000 but the file holds 64 bytes of
+        pixels``) or an image above the cell budget (:func:`egomod.grid.check_cell_budget`).
+        A format neither reader knows passes unchecked (OpenCV then decides).
+    """
+    path = Path(path)
+    with open(path, "rb") as fh:
+        head = fh.read(_HEADER_BYTES)
+    size = path.stat().st_size
+    maxval = None
+    if len(head) >= 2 and head[:1] == b"P" and head[1:2] in b"123456":
+        try:
+            magic, tokens, offset = _pnm_header(head)
+        except ValueError as exc:
+            raise MapFormatError(f"{what} {path}: not a valid PNM image ({exc})") from None
+        width, height = tokens[:2]
+        if magic not in (b"P1", b"P4"):
+            maxval = tokens[2]
+            if not 1 <= maxval <= 65535:
+                raise MapFormatError(f"{what} {path}: bad maxval {maxval} (1..65535)")
+        if width < 1 or height < 1:
+            raise MapFormatError(f"{what} {path}: header says {width}x{height} pixels")
+        if magic in (b"P4", b"P5", b"P6"):  # binary rasters: the size is known exactly
+            sample = 1 if magic == b"P4" or maxval < 256 else 2
+            need = (-(-width // 8) * height if magic == b"P4" else
+                    width * height * sample * (3 if magic == b"P6" else 1))
+            have = max(0, size - offset)
+            if have < need:
+                raise MapFormatError(
+                    f"{what} {path}: header says {width}x{height} but the file holds {have:,} "
+                    f"bytes of pixels, not {need:,} (truncated?)"
+                )
+    elif head[:8] == _PNG_SIGNATURE:
+        if len(head) < 24 or head[12:16] != b"IHDR":
+            raise MapFormatError(f"{what} {path}: not a valid PNG (its first chunk is not IHDR)")
+        width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+        if width < 1 or height < 1:
+            raise MapFormatError(f"{what} {path}: PNG header says {width}x{height} pixels")
+    else:
+        try:
+            import warnings
+
+            from PIL import Image
+
+            limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # we judge the size
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    with Image.open(path) as im:
+                        width, height = im.size
+            finally:
+                Image.MAX_IMAGE_PIXELS = limit
+        except Exception:  # not a format Pillow knows (or no Pillow): OpenCV decides
+            return 0, 0, None
+    try:
+        check_cell_budget(height, width, what=f"{what} {path}",
+                          shape=f"{width}x{height} pixels")
+    except EgoModError as exc:
+        raise MapFormatError(str(exc)) from None
+    return width, height, maxval
 
 
 def _read_image(path: Path) -> tuple[np.ndarray, int]:
     """Pixels of an image file in *image* row order and the value of full intensity.
 
     Returns ``(pixels, maxval)``: ``pixels`` is ``(H, W)`` or ``(H, W, C)`` (OpenCV channel
-    order, alpha last), uint8 or uint16.
+    order, alpha last), uint8 or uint16. The header is checked first
+    (:func:`read_image_header`: truncation, the cell budget), and OpenCV's own messages are
+    captured into the error, so a bad image is one line.
     """
     import cv2
 
     if not path.is_file():
         raise MapFormatError(f"map image {path} does not exist")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    _, _, pnm = read_image_header(path, what="map image")
+    error = ""
+    with quiet_native_stderr() as noise:
+        try:
+            img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        except cv2.error as exc:  # e.g. above OpenCV's own pixel limit
+            m = re.search(r"\)\s*(.+?)\s+in function", str(exc), re.S)
+            img, error = None, f"OpenCV: {' '.join((m.group(1) if m else 'error').split())}"
     if img is None:
-        raise MapFormatError(f"map image {path} cannot be decoded (not a PGM/PNG/... image?)")
+        reason = error or native_reason(noise)
+        raise MapFormatError(f"map image {path} cannot be decoded (not a PGM/PNG/... image?)"
+                             + (f": {reason}" if reason else ""))
     if img.dtype == np.uint8:
         maxval = 255
     elif img.dtype == np.uint16:
         maxval = 65535
     else:
         raise MapFormatError(f"map image {path}: unsupported sample type {img.dtype}")
-    pnm = _pnm_maxval(path)
     if pnm is not None:
         maxval = pnm
-    if maxval <= 0:
-        raise MapFormatError(f"map image {path}: bad maxval {maxval}")
     return img, maxval
 
 

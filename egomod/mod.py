@@ -152,6 +152,83 @@ def _derive(histograms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return flow, direction, entropy, valid
 
 
+DIRECTION_TOL = 1e-6
+"""How far from 1 the length of a valid cell's direction ``(cos, sin)`` may be."""
+
+ENTROPY_TOL = 1e-9
+"""How far outside ``[0, log B]`` an entropy may lie (float rounding of a computed one)."""
+
+
+def _cell(idx: tuple) -> str:
+    """``"cell (i, j)"``, with ``" bin b"`` for an index into the histograms."""
+    return f"cell ({', '.join(str(int(k)) for k in idx[:2])})" + (
+        f" bin {int(idx[2])}" if len(idx) > 2 else "")
+
+
+def _num(v: float, other: float | None = None) -> str:
+    """``v`` short, but never printed equal to the bound it is compared with."""
+    if math.isnan(v):
+        return "NaN"
+    s = f"{v:.4g}"
+    return repr(float(v)) if other is not None and s == f"{other:.4g}" else s
+
+
+def _check_physics(mod: MapOfDynamics) -> None:
+    """Refuse maps no detections can produce (DESIGN.md §3-4), naming the first bad cell.
+
+    Every array finite; flow and histograms ``>= 0``; entropy in ``[0, log B]`` (within
+    :data:`ENTROPY_TOL`); a ``valid`` cell has flow ``> 0`` and a unit direction (within
+    :data:`DIRECTION_TOL`); an unobserved cell's direction is no longer than 1 (producers
+    store ``(0, 0)`` there). Raises :class:`~egomod.errors.InvalidArgumentError`
+    ``"MoD <array> at cell (i, j) is <value> …"``.
+    """
+    def first(bad: np.ndarray) -> tuple:
+        return tuple(int(k) for k in np.unravel_index(int(np.argmax(bad)), bad.shape))
+
+    def refuse(msg: str):
+        raise InvalidArgumentError(f"MoD {msg}")
+
+    arrays = [("flow", mod.flow), ("direction", mod.direction), ("entropy", mod.entropy)]
+    if mod.histograms is not None:
+        arrays.append(("histograms", mod.histograms))
+    for name, a in arrays:
+        bad = ~np.isfinite(a)
+        if np.any(bad):
+            k = first(bad)
+            if name == "direction":  # name the cell and show its (cos, sin)
+                k = k[:2]
+                refuse(f"direction at {_cell(k)} is ({', '.join(map(_num, a[k]))}) "
+                       "(must be finite)")
+            refuse(f"{name} at {_cell(k)} is {_num(a[k])} (must be finite)")
+    for name, a in (("flow", mod.flow), ("histograms", mod.histograms)):
+        if a is not None and np.any(a < 0):
+            k = first(a < 0)
+            refuse(f"{name} at {_cell(k)} is {_num(a[k])} < 0 (a count of detections)")
+    bad = mod.valid & ~(mod.flow > 0)
+    if np.any(bad):
+        k = first(bad)
+        refuse(f"valid at {_cell(k)} is True but its flow is {_num(mod.flow[k])} "
+               "(a valid cell has flow > 0)")
+    e_max = math.log(mod.bins)
+    if np.any(mod.entropy < -ENTROPY_TOL):
+        k = first(mod.entropy < -ENTROPY_TOL)
+        refuse(f"entropy at {_cell(k)} is {_num(mod.entropy[k])} < 0")
+    if np.any(mod.entropy > e_max + ENTROPY_TOL):
+        k = first(mod.entropy > e_max + ENTROPY_TOL)
+        refuse(f"entropy at {_cell(k)} is {_num(mod.entropy[k], e_max)} > "
+               f"log {mod.bins} = {e_max:.4g}")
+    norm = np.hypot(mod.direction[..., 0], mod.direction[..., 1])
+    bad = mod.valid & (np.abs(norm - 1.0) > DIRECTION_TOL)
+    if np.any(bad):
+        k = first(bad)
+        refuse(f"direction at {_cell(k)} has length {_num(norm[k], 1.0)}; a valid cell's "
+               f"(cos, sin) must have length 1 (within {DIRECTION_TOL:g})")
+    bad = ~mod.valid & (norm > 1.0 + DIRECTION_TOL)
+    if np.any(bad):
+        k = first(bad)
+        refuse(f"direction at {_cell(k)} (not valid) has length {_num(norm[k], 1.0)} > 1")
+
+
 def _overlap_matrix(src0: float, src_r: float, n_src: int, dst0: float, dst_r: float, n_dst: int):
     """``W[k, l]`` = fraction of source cell ``l`` (1-D) that lies in target cell ``k``."""
     s_lo = src0 + np.arange(n_src) * src_r
@@ -190,6 +267,16 @@ class MapOfDynamics:
         JSON-able provenance. Standard keys: ``source`` (str), ``horizon_s`` (float or None),
         ``time_window`` ([t0, t1] in seconds or None), ``n_detections`` (kept),
         ``n_dropped_offgrid``, ``n_dropped_nonfinite``, ``n_dropped_static``.
+
+    Raises
+    ------
+    InvalidArgumentError
+        On construction (and so on :meth:`load`, as a ``ModFormatError`` naming the file)
+        for a wrong shape or dtype, or maps no detections can produce: a non-finite value,
+        negative flow or histogram count, entropy outside ``[0, log B]`` (by more than
+        :data:`ENTROPY_TOL`), a ``valid`` cell with flow 0 or a direction whose length is not
+        1 (within :data:`DIRECTION_TOL`). The message names the array, the first offending
+        cell ``(row, col)`` and its value.
     """
 
     grid: GridSpec
@@ -225,15 +312,15 @@ class MapOfDynamics:
                 if arr.dtype != np.bool_:
                     raise InvalidArgumentError(f"MoD {name} must be boolean, got {arr.dtype}")
             else:
+                if arr.dtype.kind not in "biuf":  # strings, objects, complex: not a measure
+                    raise InvalidArgumentError(
+                        f"MoD {name} must hold real numbers, got dtype {arr.dtype}")
                 arr = arr.astype(np.float64, copy=True)
-                if not np.all(np.isfinite(arr)):
-                    raise InvalidArgumentError(f"MoD {name} contains NaN or inf")
-            if name in ("flow", "histograms") and np.any(arr < 0):
-                raise InvalidArgumentError(f"MoD {name} must be >= 0, min is {arr.min()}")
             arr = np.array(arr, copy=True)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "bins", bins)
+        _check_physics(self)
         object.__setattr__(self, "metadata", json.loads(json.dumps(dict(self.metadata))))
 
     # ------------------------------------------------------------------ constructors
@@ -252,10 +339,11 @@ class MapOfDynamics:
             raise InvalidArgumentError(
                 f"histograms of shape {h.shape} do not fit grid shape {grid.shape}"
             )
-        if not np.all(np.isfinite(h)):
-            raise InvalidArgumentError("histograms contain NaN or inf")
-        if np.any(h < 0):
-            raise InvalidArgumentError(f"histograms must be >= 0, min is {h.min()}")
+        bad = ~np.isfinite(h) | (h < 0)
+        if np.any(bad):
+            k = np.unravel_index(int(np.argmax(bad)), bad.shape)
+            raise InvalidArgumentError(
+                f"MoD histograms at {_cell(k)} is {_num(h[k])} (must be finite and >= 0)")
         flow, direction, entropy, valid = _derive(h)
         return cls(
             grid=grid,
@@ -283,7 +371,10 @@ class MapOfDynamics:
         """A MoD from its derived maps only (no histograms), e.g. a network's prediction.
 
         ``direction`` ``(rows, cols, 2)`` is re-normalised to unit length where it is not
-        zero; ``valid`` defaults to ``flow > 0``; ``entropy`` is clipped to ``[0, log B]``.
+        zero; on a ``valid`` cell where it is zero (opposite flows cancelling in
+        :meth:`resample`) it becomes ``(1, 0)``, bin 0, as a histogram tie takes the lowest
+        bin. ``valid`` defaults to ``flow > 0``; ``entropy`` is clipped to ``[0, log B]``.
+        The result is validated like every MoD (``valid`` ⇒ flow > 0, see the class).
         """
         bins = _check_bins(bins)
         flow = np.asarray(flow, dtype=np.float64)
@@ -300,6 +391,10 @@ class MapOfDynamics:
         direction = np.where(norm > 0, direction / np.where(norm > 0, norm, 1.0), 0.0)
         if valid is None:
             valid = flow > 0
+        valid = np.asarray(valid)
+        if valid.shape == grid.shape:
+            tie = (valid.astype(bool) & (norm[..., 0] == 0))[..., None]
+            direction = np.where(tie, np.array([1.0, 0.0]), direction)
         return cls(
             grid=grid,
             bins=bins,
@@ -597,23 +692,39 @@ class MapOfDynamics:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> MapOfDynamics:
-        """Read a file written by :meth:`save`.
+        """Read a file written by :meth:`save`, and validate it like a constructed MoD.
 
-        Raises :class:`~egomod.errors.ModFormatError` naming the file for a missing file, a
-        file that is not an egomod MoD, another format version, or a missing array.
+        Raises :class:`~egomod.errors.ModFormatError`, one line starting with the file name,
+        for a missing file; a file that is not a MoD ``.npz`` (``"FILE: not a MoD .npz file
+        (…)"``: text, another zip, a truncated or corrupt archive, a bad header); another
+        format version; a missing array; and every refusal of the constructor (shape, dtype,
+        physics: ``"FILE: entropy at cell (3, 4) is 2.31 > log 8 = 2.079"``).
         """
         path = Path(path)
         if not path.is_file():
             raise ModFormatError(f"{path}: no such MoD file")
+
+        def not_a_mod(why) -> ModFormatError:
+            return ModFormatError(f"{path}: not a MoD .npz file ({_one_line(why)})")
+
+        try:
+            with path.open("rb") as fh:
+                magic = fh.read(4)
+        except OSError as exc:
+            raise ModFormatError(f"{path}: cannot read MoD file ({exc.strerror or exc})") from exc
+        if magic[:2] != b"PK":  # a zip archive (and so an .npz) starts with "PK"
+            raise not_a_mod("an empty file" if not magic else
+                            f"it starts with {magic!r}, not with a zip archive's b'PK'")
         try:
             with np.load(path, allow_pickle=False) as z:
+                if not hasattr(z, "files"):  # np.load gave one array: an .npy file
+                    raise not_a_mod("a single .npy array")
                 if "header" not in z.files:
-                    raise ModFormatError(f"{path}: not an egomod MoD file (no header)")
+                    raise not_a_mod(f"no 'header' array; it holds {sorted(z.files)[:8]}")
                 header = json.loads(str(z["header"]))
-                if header.get("format") != FILE_FORMAT:
-                    raise ModFormatError(
-                        f"{path}: not an egomod MoD file (format {header.get('format')!r})"
-                    )
+                if not isinstance(header, dict) or header.get("format") != FILE_FORMAT:
+                    fmt = header.get("format") if isinstance(header, dict) else header
+                    raise not_a_mod(f"header format {fmt!r}, not {FILE_FORMAT!r}")
                 if header.get("version") != FILE_VERSION:
                     raise ModFormatError(
                         f"{path}: MoD file version {header.get('version')!r} is not supported "
@@ -622,12 +733,12 @@ class MapOfDynamics:
                 want = list(_ARRAYS) + (["histograms"] if header.get("has_histograms") else [])
                 missing = [n for n in want if n not in z.files]
                 if missing:
-                    raise ModFormatError(f"{path}: missing array(s) {missing}")
+                    raise ModFormatError(f"{path}: MoD file lacks array(s) {missing}")
                 arrays = {n: z[n] for n in want}
         except ModFormatError:
             raise
-        except Exception as exc:  # truncated zip (BadZipFile), bad JSON, OSError, ...
-            raise ModFormatError(f"{path}: cannot read MoD file ({exc})") from exc
+        except Exception as exc:  # truncated zip (BadZipFile, EOFError, zlib), bad JSON, ...
+            raise not_a_mod(f"truncated or corrupt: {type(exc).__name__}: {exc}") from exc
         try:
             grid = GridSpec.from_dict(header["grid"])
             return cls(
@@ -640,8 +751,16 @@ class MapOfDynamics:
                 histograms=arrays.get("histograms"),
                 metadata=header.get("metadata", {}),
             )
-        except (InvalidArgumentError, KeyError) as exc:
-            raise ModFormatError(f"{path}: inconsistent MoD file ({exc})") from exc
+        except KeyError as exc:
+            raise ModFormatError(f"{path}: MoD header lacks {exc}") from exc
+        except (InvalidArgumentError, TypeError, ValueError) as exc:
+            msg = _one_line(exc)
+            msg = msg[len("MoD "):] if msg.startswith("MoD ") else msg
+            raise ModFormatError(f"{path}: {msg}") from exc
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
 
 
 # ---------------------------------------------------------------------- trajectory files

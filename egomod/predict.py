@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from egomod.errors import InvalidArgumentError
-from egomod.grid import GridSpec
+from egomod.errors import EgoModError, InvalidArgumentError
+from egomod.grid import GridSpec, check_cell_budget
 from egomod.mod import MapOfDynamics
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -81,31 +81,80 @@ def read_clip_npz(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | Non
 
 
 def read_video(path: str | os.PathLike, n: int = 8) -> np.ndarray:
-    """``n`` RGB frames (n, H, W, 3) uint8 sampled evenly from a video file (OpenCV)."""
+    """``n`` RGB frames (n, H, W, 3) uint8 sampled evenly from a video file (OpenCV).
+
+    Two passes: the first counts the frames (``grab`` only), the second keeps the ``n``
+    sampled ones, so memory stays ``n`` frames however long the video. A frame above the
+    cell budget (:func:`egomod.grid.check_cell_budget`) is refused before decoding, and
+    OpenCV's and ffmpeg's own messages are captured into the one error line.
+    """
     import cv2
+
+    from egomod.maps import native_reason, quiet_native_stderr
 
     path = Path(path)
     if not path.is_file():
         raise InvalidArgumentError(f"{path}: no such video file")
-    cap = cv2.VideoCapture(str(path))
-    frames = []
+    problem = None
+    with quiet_native_stderr() as noise:
+        cap = cv2.VideoCapture(str(path))
+        try:
+            if not cap.isOpened():
+                problem = "OpenCV cannot open it as a video"
+            else:
+                w = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+                h = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+                if w > 0 and h > 0:
+                    _check_frame_budget(h, w, path)
+                count = 0
+                while cap.grab():
+                    count += 1
+        finally:
+            cap.release()
+        if problem is None and count == 0:
+            problem = "OpenCV could not read any frame"
+        elif problem is None and count < n:
+            problem = f"has {count} frames, needs at least {n}"
+        frames = [] if problem else _video_frames(cv2, path, sample_indices(count, n))
+        if problem is None and len(frames) < n:
+            problem = f"frame {len(frames)} of the {n} sampled could not be decoded"
+    if problem is not None:
+        reason = native_reason(noise)
+        raise InvalidArgumentError(f"{path}: {problem}" + (f" ({reason})" if reason else ""))
+    return np.stack(frames)
+
+
+def _check_frame_budget(h: int, w: int, path: Path) -> None:
     try:
-        while True:
-            ok, bgr = cap.read()
-            if not ok:
-                break
-            frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        check_cell_budget(h, w, what=f"a frame of {path}", shape=f"{w}x{h} pixels")
+    except EgoModError as exc:
+        raise InvalidArgumentError(str(exc)) from None
+
+
+def _video_frames(cv2, path: Path, wanted: np.ndarray) -> list[np.ndarray]:
+    """The frames at the sorted indices ``wanted`` (RGB), decoding only those."""
+    out: list[np.ndarray] = []
+    keep = set(int(i) for i in wanted)
+    cap = cv2.VideoCapture(str(path))
+    try:
+        k = 0
+        while len(out) < len(wanted) and cap.grab():
+            if k in keep:
+                ok, bgr = cap.retrieve()
+                if not ok:
+                    break
+                out.extend([cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)] * int(np.sum(wanted == k)))
+            k += 1
     finally:
         cap.release()
-    if not frames:
-        raise InvalidArgumentError(f"{path}: OpenCV could not read any frame")
-    idx = sample_indices(len(frames), n)
-    return np.stack([frames[i] for i in idx])
+    return out
 
 
 def read_frames_dir(path: str | os.PathLike, n: int = 8) -> np.ndarray:
     """``n`` RGB frames sampled evenly from the images of a folder (sorted by name)."""
     import cv2
+
+    from egomod.maps import native_reason, quiet_native_stderr, read_image_header
 
     path = Path(path)
     if not path.is_dir():
@@ -115,9 +164,16 @@ def read_frames_dir(path: str | os.PathLike, n: int = 8) -> np.ndarray:
         raise InvalidArgumentError(f"{path}: needs at least {n} images, has {len(files)}")
     out = []
     for i in sample_indices(len(files), n):
-        bgr = cv2.imread(str(files[i]), cv2.IMREAD_COLOR)
+        try:
+            read_image_header(files[i], what="frame")  # truncated or above the cell budget
+        except EgoModError as exc:
+            raise InvalidArgumentError(str(exc)) from None
+        with quiet_native_stderr() as noise:
+            bgr = cv2.imread(str(files[i]), cv2.IMREAD_COLOR)
         if bgr is None:
-            raise InvalidArgumentError(f"{files[i]}: not an image OpenCV can read")
+            reason = native_reason(noise)
+            raise InvalidArgumentError(f"{files[i]}: not an image OpenCV can read"
+                                       + (f" ({reason})" if reason else ""))
         out.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
     shapes = {f.shape for f in out}
     if len(shapes) > 1:
@@ -141,7 +197,9 @@ def mod_from_normalised(maps: dict, *, grid: GridSpec, normalisation: dict, bins
         Cells with normalised flow below it carry no motion (direction and entropy zeroed).
     """
     flow_n = np.asarray(maps["flow"], dtype=np.float64)
-    valid = flow_n >= valid_threshold
+    # flow > 0 too: with valid_threshold 0 (or a zero flow_scale) a cell predicted empty
+    # would be "valid", which a MoD refuses (valid ⇒ flow > 0).
+    valid = (flow_n >= valid_threshold) & (flow_n * float(normalisation["flow_scale"]) > 0)
     direction = np.moveaxis(np.asarray(maps["direction"], dtype=np.float64), 0, -1)  # (H, W, 2)
     return MapOfDynamics.from_maps(
         grid=grid,
@@ -178,9 +236,12 @@ class Predictor:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, *, grid: GridSpec | None = None):
+        from egomod.paths import portable_path
         from egomod.train import load_checkpoint
 
-        return cls(load_checkpoint(path, grid=grid), source=str(path))
+        # The MoD's metadata records the checkpoint as given (a shipped site's as
+        # maps/<site>/<file>), never the machine's absolute install path.
+        return cls(load_checkpoint(path, grid=grid), source=portable_path(path))
 
     def check_on_site(self, pose, *, where: str = "pose") -> None:
         """Refuse a pose whose (x, y) lies outside the checkpoint's site grid: the model

@@ -18,10 +18,16 @@ without validation scenes (fewer than 3 scenes) keeps the last epoch as ``best.p
   1-process run (only the transformer's dropout masks differ between ranks).
 * Outputs in ``--out``: ``checkpoint.pt`` (last epoch, atomic), ``best.pt`` (lowest validation
   loss), ``metrics.csv`` and ``metrics.json`` (one row per epoch), ``config.json``.
+* One run per folder: a folder that holds a run is refused unless ``--resume`` (continue it)
+  or ``--force`` (start over: its run files are removed first); one process writes a folder at
+  a time (``.lock``, :func:`egomod.io.exclusive_lock`). Every checkpoint records the content
+  hash of the dataset's site (``site_hash``); a resume on a dataset of another or an edited
+  site is refused (a checkpoint or dataset from before the hash existed is not checked).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -35,11 +41,20 @@ from typing import Any
 import numpy as np
 
 from egomod.config import from_mapping, load_yaml_mapping
-from egomod.errors import CheckpointError, ConfigError, DatasetError, InvalidArgumentError
-from egomod.io import atomic_write, git_sha
+from egomod.errors import (
+    CheckpointError,
+    ConfigError,
+    DatasetError,
+    InvalidArgumentError,
+    LockedError,
+)
+from egomod.io import atomic_write, exclusive_lock, git_sha
 
 CHECKPOINT_FORMAT = "egomod.checkpoint"
 CHECKPOINT_VERSION = 1
+
+RUN_FILES = ("checkpoint.pt", "best.pt", "metrics.csv", "metrics.json", "config.json")
+"""What a run writes in its folder (``--force`` removes these, and nothing else, first)."""
 
 
 # ---------------------------------------------------------------------- config
@@ -129,6 +144,11 @@ class TrainConfig:
                 raise ConfigError(f"train config: {key} must be in [0, 1), got {v!r}")
         if "name" not in self.encoder:
             raise ConfigError("train config: encoder needs a 'name'")
+        from egomod.encoders import ENCODERS  # checked here: before any data is read
+
+        if self.encoder["name"] not in ENCODERS:
+            raise ConfigError(f"train config: unknown encoder {self.encoder['name']!r} "
+                              f"(known: {sorted(ENCODERS)})")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -452,6 +472,7 @@ def train(
     config: TrainConfig,
     *,
     resume: bool = False,
+    force: bool = False,
     ddp: bool = False,
     progress: bool = True,
 ) -> dict:
@@ -462,13 +483,25 @@ def train(
     data_dir
         A dataset folder (``egomod simulate``).
     out_dir
-        Run folder; with ``resume`` it must hold a ``checkpoint.pt`` of the same config.
+        Run folder: new, or one without a run (no ``checkpoint.pt``/``best.pt``); with
+        ``resume`` it must hold a ``checkpoint.pt`` of the same config and dataset site.
     config
         The run's :class:`TrainConfig`.
     resume
         Continue from ``out_dir/checkpoint.pt`` (the next epoch).
+    force
+        Start over in a folder that holds a run: its :data:`RUN_FILES` are removed first.
     ddp
-        Run as one process of a ``torchrun`` group (gloo on CPU, NCCL on GPUs).
+        Run as one process of a ``torchrun`` group (gloo on CPU, NCCL on GPUs); rank 0 holds
+        the folder's lock.
+
+    Raises
+    ------
+    egomod.errors.LockedError
+        Another process is writing ``out_dir``.
+    egomod.errors.CheckpointError
+        ``out_dir`` holds a run and neither ``resume`` nor ``force`` is given; or, resuming,
+        its checkpoint is of another config, grid or site (hash) than the dataset's.
     """
     import torch
 
@@ -477,12 +510,28 @@ def train(
     from egomod.model import EgoMoD, ModelConfig
     from egomod.sim.dataset import Dataset
 
+    if resume and force:
+        raise InvalidArgumentError("give --resume (continue the run) or --force (start it "
+                                   "over), not both")
     dist = _Dist(ddp)
+    lock = contextlib.ExitStack()
     try:
         ds = Dataset(data_dir)
         out = Path(out_dir)
+        refused = None
         if dist.main:
-            out.mkdir(parents=True, exist_ok=True)
+            try:
+                lock.enter_context(exclusive_lock(out, what="egomod train"))
+            except LockedError as exc:
+                refused = exc
+        # every rank learns of rank 0's refusal (else they would wait for it forever)
+        if dist.mean(0.0 if refused is None else 1.0) > 0:
+            raise refused or LockedError(f"{out}: rank 0 could not lock it")
+        _check_run_dir(out, resume=resume, force=force)
+        if force and dist.main:
+            for name in RUN_FILES:
+                with contextlib.suppress(FileNotFoundError):
+                    (out / name).unlink()
         grid = ds.grid()
         encoder = encoder_from_config(_site_encoder(config.encoder, ds))
         split = ds.splits  # by whole scene: validation clips are not near-copies of training
@@ -524,6 +573,7 @@ def train(
         best = math.inf
         if resume:
             ck = load_checkpoint(out / "checkpoint.pt", grid=grid)
+            _check_same_site(ck, ds, out)
             if ck["train"] != config.to_dict():
                 diff = sorted(k for k in config.to_dict()
                               if ck["train"].get(k) != config.to_dict()[k])
@@ -544,6 +594,7 @@ def train(
             "format": CHECKPOINT_FORMAT,
             "version": CHECKPOINT_VERSION,
             "site": ds.manifest["site"],
+            "site_hash": ds.site_hash,
             "dataset": str(Path(data_dir)),
             "dataset_manifest_sha": {k: v["sha256"] for k, v in ds.manifest["shards"].items()},
             "test_scene": ds.test_scene,
@@ -645,7 +696,42 @@ def train(
         dist.barrier()
         return row
     finally:
+        lock.close()
         dist.close()
+
+
+def _check_run_dir(out: Path, *, resume: bool, force: bool) -> None:
+    """Refuse to train over a run in ``out`` unless told to continue it or start it over."""
+    held = [name for name in ("checkpoint.pt", "best.pt") if (out / name).is_file()]
+    if not held or resume or force:
+        return
+    if held[0] != "checkpoint.pt":  # a run killed before its first epoch ended, or trimmed
+        raise CheckpointError(f"{out} already holds a run (best.pt, no checkpoint.pt to "
+                              "resume); use --force to overwrite")
+    try:
+        ck = load_checkpoint(out / "checkpoint.pt")
+        done, total = ck["epoch"] + 1, ck["train"].get("epochs")
+        what = f"epoch {done} of {total}" + (", finished" if done == total else "")
+    except (CheckpointError, KeyError, TypeError):
+        what = "unreadable"
+    raise CheckpointError(f"{out} already holds a run (checkpoint.pt, {what}); use --resume to "
+                          "continue it or --force to overwrite")
+
+
+def _check_same_site(ck: dict, ds, out: Path) -> None:
+    """Refuse to resume a run on a dataset of another site, or of its site since edited.
+
+    A checkpoint or dataset without ``site_hash`` (made before it was recorded) is checked by
+    site name only.
+    """
+    theirs, ours = ck.get("site"), ds.manifest.get("site")
+    old, new = ck.get("site_hash"), ds.site_hash
+    if theirs != ours or (old is not None and new is not None and old != new):
+        h_old = f" with hash {old[:12]}…" if old else ""
+        h_new = f" with hash {new[:12]}…" if new else ""
+        raise CheckpointError(
+            f"{out} was trained on site {theirs!r}{h_old}; the dataset {ds.path} is of site "
+            f"{ours!r}{h_new} (a different or edited site): use a new --out")
 
 
 def _write_history(out: Path, history: list[dict]) -> None:

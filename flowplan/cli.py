@@ -28,8 +28,7 @@ import numpy as np
 
 from egomod.errors import EgoModError
 from egomod.io import atomic_write, git_sha
-from egomod.mod import MapOfDynamics
-from egomod.paths import DEFAULT_SITE
+from egomod.paths import DEFAULT_SITE, portable_path
 from flowplan.costmap import (
     DEFAULT_INFLATION_RADIUS,
     PREDICTION_WEIGHTS,
@@ -40,7 +39,14 @@ from flowplan.costmap import (
 )
 from flowplan.errors import FlowPlanError, InvalidArgumentError
 from flowplan.metrics import Route, endpoint_name, format_table, route_metrics
-from flowplan.planning import DEFAULT_TIME_BUDGET, PLANNERS, plan
+from flowplan.planning import (
+    DEFAULT_TIME_BUDGET,
+    PLANNERS,
+    check_seed,
+    check_snap_radius,
+    check_time_budget,
+    plan,
+)
 
 PROG = "flowplan"
 DEFAULT_CHECKPOINT = "egomod_world_10s.pt"
@@ -62,7 +68,8 @@ def _parser() -> argparse.ArgumentParser:
 
     def map_args(sp, *, mod: bool = True):
         sp.add_argument("--map", default=DEFAULT_SITE, metavar="SITE_DIR|MAP.yaml|SITE_NAME",
-                        help=f"the site or nav2 map (default: the shipped {DEFAULT_SITE!r})")
+                        help="a shipped site's name, a site folder as a path (./my_site) or a "
+                             f"nav2 map YAML (default: the shipped {DEFAULT_SITE!r})")
         if mod:
             sp.add_argument("--mod", metavar="FILE.npz|none",
                             help="the Map of Dynamics (default: <site>/mod.npz if it exists; "
@@ -115,18 +122,40 @@ def _parser() -> argparse.ArgumentParser:
 
 
 # ---------------------------------------------------------------------- helpers
-def _parse_point(text: str):
-    """``"x,y"`` → (x, y) floats; anything else is a place name."""
-    parts = text.split(",")
-    if len(parts) == 2:
-        try:
-            x, y = float(parts[0]), float(parts[1])
-        except ValueError:
-            return text
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise InvalidArgumentError(f"point {text!r} is not finite")
-        return (x, y)
-    return text
+def _parse_point(text: str, option: str, places) -> str | tuple[float, float]:
+    """A place name of ``places``, or ``"x,y"`` → (x, y) [m].
+
+    A text without a comma is a place name (an unknown one is reported by the planner, with
+    the known names); a text with a comma that is neither a place nor two numbers
+    (``1,abc``, ``1,2,3``) is an error naming ``option``, the text and the places.
+    """
+    if text in places or "," not in text:
+        return text
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:  # not numbers, or not two of them
+        known = ", ".join(places) if places else "(none: this map has no places.yaml)"
+        raise InvalidArgumentError(
+            f"{option} {text!r}: not a place name and not x,y numbers; places: {known}"
+        ) from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise InvalidArgumentError(f"{option} {text!r}: the point is not finite")
+    return (x, y)
+
+
+def _check_inflation_radius(value: float) -> None:
+    """``--inflation-radius`` before the costmap is built: finite and >= 0 m."""
+    if not (math.isfinite(value) and value >= 0):
+        raise InvalidArgumentError(f"--inflation-radius must be finite and >= 0 m, got {value:g}")
+
+
+def _check_some_cell_free(cm: Costmap) -> None:
+    """A radius that inflates every free cell away (``1e308``) leaves nothing to plan on."""
+    if cm.inflation_radius > 0 and np.any(cm.inflated) and not np.any(~cm.lethal):
+        raise InvalidArgumentError(
+            f"--inflation-radius {cm.inflation_radius:g} m leaves no free cell on the map "
+            f"(every cell lies within it of an obstacle)"
+        )
 
 
 def _parse_weights(items: Sequence[str], *, base: CostWeights | None = None) -> CostWeights:
@@ -146,6 +175,7 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
     """``(costmap, MoD path or None, note)``; the note says when planning without flow."""
     weights = _parse_weights(args.weights, base=PREDICTION_WEIGHTS
                              if getattr(args, "clip", None) is not None else None)
+    _check_inflation_radius(args.inflation_radius)
     note = None
     if args.clip is not None and args.mod is not None:
         raise InvalidArgumentError("give --mod or --clip, not both (--clip predicts the MoD)")
@@ -156,6 +186,7 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
         cm = Costmap.from_map(args.map, mod=mod, weights=weights,
                               inflation_radius=args.inflation_radius,
                               unknown_is_lethal=not args.unknown_free)
+        _check_some_cell_free(cm)
         return cm, f"predicted from {_show(args.clip)} by {_show(ck)}", None
     if args.mod is not None and args.mod.lower() == "none":
         mod_path = None
@@ -168,10 +199,11 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
             yaml_path, site = resolve_map_path(args.map)
             where = _show(site / "mod.npz") if site is not None else f"next to {_show(yaml_path)}"
             note = f"no MoD given and none at {where}: planning without flow"
-    mod = MapOfDynamics.load(mod_path) if mod_path is not None else None
-    cm = Costmap.from_map(args.map, mod=mod, weights=weights,
+    # The path, not the loaded MoD: from_map then names the file when it does not fit the map.
+    cm = Costmap.from_map(args.map, mod=mod_path, weights=weights,
                           inflation_radius=args.inflation_radius,
                           unknown_is_lethal=not args.unknown_free)
+    _check_some_cell_free(cm)
     return cm, (str(mod_path) if mod_path is not None else None), note
 
 
@@ -194,7 +226,7 @@ def predict_from_clip(map_arg, clip: Path, checkpoint: Path | None):
                                    "at its end); 'egomod predict --pose' takes one")
     extra = {k: data[k] for k in ("frame_poses", "ego") if k in data}
     mod = pred.predict(data.get("frames"), data["pose"], **extra)
-    mod.metadata["input"] = str(clip)
+    mod.metadata["input"] = portable_path(clip)  # as given; a shipped clip as maps/<site>/..
     return mod, checkpoint
 
 
@@ -221,8 +253,13 @@ def _note(text: str) -> None:
 
 # ---------------------------------------------------------------------- commands
 def _cmd_plan(args) -> int:
+    # The options first: a bad one fails before the map, the MoD or a clip is read.
+    budget = check_time_budget(args.time_budget, name="--time-budget")
+    seed = check_seed(args.seed, name="--seed")
     cm, mod_path, note = _load_costmap(args)
-    start, goal = _parse_point(args.start), _parse_point(args.goal)
+    snap = check_snap_radius(cm, args.snap_radius, name="--snap-radius")
+    start = _parse_point(args.start, "--start", cm.places)
+    goal = _parse_point(args.goal, "--goal", cm.places)
     pairs = [(start, goal)]
     if args.both_directions:
         pairs.append((goal, start))
@@ -230,8 +267,7 @@ def _cmd_plan(args) -> int:
     labels = [f"{na}_to_{nb}", f"{nb}_to_{na}"]
     routes = []
     for (s, t), label in zip(pairs, labels, strict=False):
-        res = plan(cm, s, t, args.planner, snap_radius=args.snap_radius,
-                   time_budget=args.time_budget, seed=args.seed)
+        res = plan(cm, s, t, args.planner, snap_radius=snap, time_budget=budget, seed=seed)
         routes.append(Route(label, res, route_metrics(cm, res.path_xy)))
     gc.collect()  # no OMPL object may outlive the planning (nanobind "leaked" lines)
     src = Path(cm.source) if cm.source else None

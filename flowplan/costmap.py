@@ -76,6 +76,8 @@ from flowplan.errors import (
 
 __all__ = [
     "DEFAULT_INFLATION_RADIUS",
+    "MAX_FLOW_INFLATION",
+    "MAX_WEIGHT",
     "MOVE_ANGLES",
     "MOVE_DI",
     "MOVE_DJ",
@@ -109,6 +111,17 @@ LANDMARK_MAX_CELLS = 250_000
 """Maps with more cells use the octile heuristic alone (the tables would take 2·K·8 bytes
 per cell, and building them 2·K whole-map Dijkstra runs)."""
 
+MAX_WEIGHT = 1e3
+"""Upper bound of ``w_flow``, ``w_up`` and ``w_ent``. With ``f̂, κ ≤ 1`` the multiplier is at
+most ``1 + w_flow + w_up + w_ent`` (≤ 3001 here), so every edge cost and any path's sum stay
+finite and comparable; at 1e3 a metre against a full, confident flow already costs a
+kilometre of detour, and larger weights only turn flow into a wall (the occupancy layer's
+job) while pushing costs toward overflow (``w_up = 1e308`` gave 7.8e306)."""
+
+MAX_FLOW_INFLATION = 5.0
+"""Upper bound [m] of ``flow_inflation``: ten body widths (people occupy about 0.5 m); the
+inflation scans every cell within the radius, ``π·(radius / resolution)²`` whole-map passes."""
+
 _UPSTREAM = ("dominant", "histogram")
 _SQRT2 = math.sqrt(2.0)
 
@@ -122,7 +135,8 @@ class CostWeights:
     ----------
     w_flow
         Penalty per unit of normalised flow ``f̂`` whatever the heading (crowded cells cost
-        more). Default 0.25.
+        more). Default 0.25. ``w_flow``, ``w_up`` and ``w_ent`` each lie in
+        ``[0, MAX_WEIGHT]`` = ``[0, 1000]``, so ``1 <= m <= 1 + w_flow + w_up + w_ent``.
     w_up
         Upstream penalty: against a fully confident flow (``f̂ = κ = 1``) a metre costs
         ``1 + w_flow + w_up``, with it ``1 + w_flow``. Default 4.0.
@@ -145,13 +159,14 @@ class CostWeights:
         ``max_α m − 1`` is the largest. People are detected at their centroid but occupy
         about half a metre, and a robot does not squeeze past a stream one cell away; without
         it a one-cell lane through a four-cell door can be side-stepped. Default 0.3 m (the
-        4-neighbours at 0.3 m cells); 0 disables it.
+        4-neighbours at 0.3 m cells); 0 disables it; at most :data:`MAX_FLOW_INFLATION` (5 m).
 
     Raises
     ------
     WeightsError
-        For a negative or non-finite weight, an unknown ``upstream`` or a bad ramp, naming the
-        field and the value.
+        For a non-finite weight, one outside its range (``[0, 1000]`` for the three
+        weights, ``[0, 5]`` m for ``flow_inflation``), an unknown ``upstream`` or a bad ramp,
+        naming the field and the value.
     """
 
     w_flow: float = 0.25
@@ -177,6 +192,13 @@ class CostWeights:
                 raise WeightsError(
                     f"cost weight {name} must be >= 0 (m >= 1 keeps A* optimal), "
                     f"got {getattr(self, name)!r}"
+                )
+        for name, top, unit in (("w_flow", MAX_WEIGHT, ""), ("w_up", MAX_WEIGHT, ""),
+                                ("w_ent", MAX_WEIGHT, ""),
+                                ("flow_inflation", MAX_FLOW_INFLATION, " m")):
+            if getattr(self, name) > top:
+                raise WeightsError(
+                    f"cost weight {name} must be <= {top:g}{unit}, got {getattr(self, name)!r}"
                 )
         if self.upstream not in _UPSTREAM:
             raise WeightsError(
@@ -301,6 +323,24 @@ def _field(mod: MapOfDynamics | None, shape, w: CostWeights):
     if w.flow_inflation > 0:
         fld = _inflate_field(fld, w.flow_inflation / mod.grid.resolution)
     return fld, fhat, kappa, scale
+
+
+def _check_multipliers(mult: np.ndarray, w: CostWeights) -> None:
+    """Refuse a flow layer outside ``[1, 1 + w_flow + w_up + w_ent]`` (or not finite).
+
+    A validated MoD (unit directions, ``f̂, κ`` in ``[0, 1]``) and validated weights cannot
+    leave that range; this is the last guard before a planner sums the costs, so that a MoD
+    that bypassed validation gives an error and never an ``inf`` or 1e306 route.
+    """
+    top = (1.0 + w.w_flow + w.w_up + w.w_ent) * (1.0 + 1e-9)
+    bad = ~np.isfinite(mult) | (mult > top)
+    if np.any(bad):
+        i, j, k = np.unravel_index(int(np.argmax(bad)), bad.shape)
+        raise InvalidArgumentError(
+            f"flow multiplier of cell ({i}, {j}) move {MOVE_NAMES[k]} is {mult[i, j, k]:.4g}, "
+            f"outside [1, 1 + w_flow + w_up + w_ent = {top:.6g}]: the MoD's flow or "
+            "direction is out of range"
+        )
 
 
 def _inflate_field(fld: np.ndarray, radius_cells: float) -> np.ndarray:
@@ -486,6 +526,7 @@ class Costmap:
                 + fld[..., 2:3] * np.sin(MOVE_ANGLES))
         # a0 - |(a_c, a_s)| >= 1 holds exactly; the clip only removes rounding below 1.
         np.maximum(mult, 1.0, out=mult)
+        _check_multipliers(mult, weights)
         if np.any(occ & unk):
             raise InvalidArgumentError(
                 f"{int((occ & unk).sum())} cell(s) are marked both occupied and unknown"
@@ -587,7 +628,9 @@ class Costmap:
         site_or_yaml
             A ``.yaml`` file (nav2 ``map_server`` format), a site folder holding ``map.yaml``
             (its ``places.yaml``, if present, gives the named places), or a shipped site's
-            name (:func:`egomod.paths.resolve_site`).
+            name. A bare name (``"office"``) is always the shipped site; a folder in the
+            working directory is given as a path (``"./office"``), see
+            :func:`resolve_map_path`.
         mod
             A :class:`~egomod.mod.MapOfDynamics`, a path to a MoD ``.npz``, or ``None`` (no
             flow layer; a site's shipped ``mod.npz`` is *not* loaded implicitly, see
@@ -603,6 +646,8 @@ class Costmap:
             For a missing site, a YAML/image that does not parse, or a bad ``places.yaml``.
         egomod.errors.ModFormatError
             For a MoD file that cannot be read.
+        ModMismatchError
+            For a MoD on another area (naming the MoD file when ``mod`` is a path).
         """
         from egomod.maps import OccupancyMap, load_places
 
@@ -611,13 +656,19 @@ class Costmap:
         places = {}
         if site_dir is not None and (site_dir / "places.yaml").is_file():
             places = load_places(site_dir / "places.yaml")
+        mod_path = None
         if mod is not None and not isinstance(mod, MapOfDynamics):
-            mod = MapOfDynamics.load(mod)
-        return cls.build(
-            occ_map.occupied, occ_map.grid, unknown=occ_map.unknown,
-            unknown_is_lethal=unknown_is_lethal, inflation_radius=inflation_radius,
-            mod=mod, weights=weights, places=places, source=str(yaml_path),
-        )
+            mod_path, mod = mod, MapOfDynamics.load(mod)
+        try:
+            return cls.build(
+                occ_map.occupied, occ_map.grid, unknown=occ_map.unknown,
+                unknown_is_lethal=unknown_is_lethal, inflation_radius=inflation_radius,
+                mod=mod, weights=weights, places=places, source=str(yaml_path),
+            )
+        except ModMismatchError as exc:
+            if mod_path is None:
+                raise
+            raise ModMismatchError(f"{mod_path}: {exc}") from None
 
     # ------------------------------------------------------------------ derived layers
     @property
@@ -959,20 +1010,30 @@ class CsrGraph:
 
 
 def resolve_map_path(site_or_yaml: str | os.PathLike) -> tuple[Path, Path | None]:
-    """``(map YAML, site folder or None)`` of a site folder, a YAML file or a site name.
+    """``(map YAML, site folder or None)`` of a site name, a site folder or a map YAML file.
+
+    The rule of :func:`egomod.paths.resolve_site`: a bare name (``office``) is a shipped
+    site, looked up among the shipped sites only (never in the working folder); anything with
+    a path separator, a leading ``.``/``~`` or a ``.yaml`` ending is a path (``./office``,
+    ``maps/office``, ``my_map.yaml``). A YAML file named ``map.yaml`` counts as its folder's
+    site map (the folder's ``places.yaml`` then gives the places).
 
     Raises :class:`egomod.errors.MapFormatError` when nothing matches.
     """
     from egomod.errors import MapFormatError
-    from egomod.paths import resolve_site
+    from egomod.paths import is_site_name, resolve_site
 
-    p = Path(site_or_yaml)
-    if p.is_file() and p.suffix.lower() in (".yaml", ".yml"):
-        site = p.parent if p.name == "map.yaml" else None
-        return p, site
-    if p.is_file():
-        raise MapFormatError(f"{p}: not a map YAML (expected a .yaml file or a site folder)")
-    site = resolve_site(site_or_yaml)
+    if is_site_name(site_or_yaml):
+        site = resolve_site(site_or_yaml)
+    else:
+        p = Path(site_or_yaml).expanduser()
+        if p.is_file() and p.suffix.lower() in (".yaml", ".yml"):
+            return p, (p.parent if p.name == "map.yaml" else None)
+        if p.is_file():
+            raise MapFormatError(f"{p}: not a map YAML (expected a .yaml file or a site folder)")
+        if p.suffix.lower() in (".yaml", ".yml"):
+            raise MapFormatError(f"map file {str(site_or_yaml)!r} does not exist")
+        site = resolve_site(p)
     yaml_path = site / "map.yaml"
     if not yaml_path.is_file():
         raise MapFormatError(f"site folder {site} has no map.yaml")

@@ -27,7 +27,16 @@ from flowplan.errors import (
 from flowplan.planners.astar import astar_cells
 from flowplan.planners.ompl_backend import OMPL_PLANNERS, plan_ompl
 
-__all__ = ["PLANNERS", "Endpoint", "PlanResult", "plan", "resolve_endpoint"]
+__all__ = [
+    "PLANNERS",
+    "Endpoint",
+    "PlanResult",
+    "check_seed",
+    "check_snap_radius",
+    "check_time_budget",
+    "plan",
+    "resolve_endpoint",
+]
 
 PLANNERS = ("astar", *OMPL_PLANNERS)
 """Planner names accepted by :func:`plan`."""
@@ -127,6 +136,51 @@ def _endpoint_dict(e: Endpoint) -> dict[str, Any]:
             "xy": list(e.xy), "snapped_m": e.snapped_m}
 
 
+def check_snap_radius(cm: Costmap, snap_radius, *, name: str = "snap_radius") -> float | None:
+    """``snap_radius`` [m] as a float (``None`` stays ``None``), or an error naming ``name``.
+
+    It must be finite, ``>= 0`` and at most the map's diagonal: a larger radius cannot find
+    a cell a smaller one misses for any point near the map, so it is a slip (``1e308``)
+    rather than a request.
+    """
+    if snap_radius is None:
+        return None
+    try:
+        v = float(snap_radius)
+    except (TypeError, ValueError):
+        raise InvalidArgumentError(f"{name} must be a number of metres, got {snap_radius!r}") \
+            from None
+    if not (math.isfinite(v) and v >= 0):
+        raise InvalidArgumentError(f"{name} must be finite and >= 0 m, got {v:g}")
+    g = cm.grid
+    diagonal = math.hypot(g.rows * g.resolution, g.cols * g.resolution)
+    if v > diagonal:
+        raise InvalidArgumentError(
+            f"{name} {v:g} m is larger than the map itself (diagonal {diagonal:.4g} m)"
+        )
+    return v
+
+
+def check_time_budget(time_budget, *, name: str = "time_budget") -> float:
+    """``time_budget`` [s] as a float; finite and > 0, or an error naming ``name``."""
+    try:
+        v = float(time_budget)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise InvalidArgumentError(
+            f"{name} must be a positive number of seconds, got {time_budget!r}"
+        )
+    return v
+
+
+def check_seed(seed, *, name: str = "seed") -> int:
+    """``seed`` as an int >= 1 (OMPL reserves 0), or an error naming ``name``."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 1:
+        raise InvalidArgumentError(f"{name} must be an integer >= 1, got {seed!r}")
+    return int(seed)
+
+
 def resolve_endpoint(
     cm: Costmap, point, *, snap_radius: float | None = None, what: str = "start"
 ) -> Endpoint:
@@ -138,7 +192,8 @@ def resolve_endpoint(
         A place name (``str``, looked up in ``cm.places``) or ``(x, y)`` [m].
     snap_radius
         If given [m], a point off the map or in a lethal cell moves to the nearest free cell
-        whose centre lies within this distance (ties: the lowest row, then column).
+        whose centre lies within this distance (ties: the lowest row, then column); finite,
+        ``>= 0`` and at most the map's diagonal (:func:`check_snap_radius`).
     what
         ``"start"`` or ``"goal"``, for messages.
 
@@ -149,7 +204,10 @@ def resolve_endpoint(
     OutOfMapError, BlockedError
         For a point off the map or in a lethal cell (with no free cell within
         ``snap_radius``).
+    InvalidArgumentError
+        For a bad ``snap_radius``.
     """
+    snap_radius = check_snap_radius(cm, snap_radius)
     if isinstance(point, str):
         if point not in cm.places:
             known = ", ".join(cm.places) if cm.places else "(none: this map has no places.yaml)"
@@ -176,9 +234,6 @@ def resolve_endpoint(
         if not cm.lethal[i, j]:
             return Endpoint(label, (x, y), (i, j), cm.center_of((i, j)))
     if snap_radius is not None:
-        snap_radius = float(snap_radius)
-        if not (math.isfinite(snap_radius) and snap_radius >= 0):
-            raise InvalidArgumentError(f"snap_radius must be finite and >= 0 m, got {snap_radius}")
         cell = _nearest_free(cm, x, y, snap_radius)
         if cell is not None:
             cx, cy = cm.center_of(cell)
@@ -197,14 +252,21 @@ def resolve_endpoint(
     raise BlockedError(f"{what} {label} lies in {kind}, cell {(i, j)}{hint}")
 
 
+def _window(v: float, radius: float, lo: float, r: float, n: int) -> tuple[int, int]:
+    """Indices ``[a, b)`` of the cells along one axis whose centres may lie within ``radius``
+    of ``v`` (one cell of slack each side). Clamped to ``[0, n]`` while still floats, so a
+    far point or a huge radius (``inf`` after the division) never becomes an int."""
+    a = (v - radius - lo) / r - 1.0
+    b = (v + radius - lo) / r + 2.0
+    return (int(math.floor(min(max(a, 0.0), float(n)))),
+            int(math.floor(min(max(b, 0.0), float(n)))))
+
+
 def _nearest_free(cm: Costmap, x: float, y: float, radius: float) -> tuple[int, int] | None:
     g = cm.grid
     r = g.resolution
-    n = int(math.ceil(radius / r)) + 1
-    ci = math.floor((y - g.origin[1]) / r)
-    cj = math.floor((x - g.origin[0]) / r)
-    i0, i1 = max(0, ci - n), min(g.rows, ci + n + 1)
-    j0, j1 = max(0, cj - n), min(g.cols, cj + n + 1)
+    i0, i1 = _window(y, radius, g.origin[1], r, g.rows)
+    j0, j1 = _window(x, radius, g.origin[0], r, g.cols)
     if i0 >= i1 or j0 >= j1:
         return None
     ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
@@ -245,10 +307,11 @@ def plan(
         [m] move a start/goal that is off the map or blocked to the nearest free cell within
         this distance (default: no snapping, such a point is an error).
     time_budget
-        Seconds for an OMPL planner (ignored by A*).
+        Seconds for an OMPL planner, finite and > 0 (checked for every planner, used by
+        OMPL only).
     seed
-        OMPL's seed, an integer >= 1 (see :mod:`flowplan.planners.ompl_backend`; ignored
-        by A*).
+        OMPL's seed, an integer >= 1 (see :mod:`flowplan.planners.ompl_backend`; checked
+        for every planner, used by OMPL only).
     simplify
         Run OMPL's path simplifier (ignored by A*).
     planner_range
@@ -271,6 +334,9 @@ def plan(
         raise PlannerError(f"unknown planner {planner!r}; known planners: {', '.join(PLANNERS)}")
     if not isinstance(cm, Costmap):
         raise InvalidArgumentError(f"cm must be a Costmap, got {type(cm).__name__}")
+    budget = check_time_budget(time_budget)
+    seed = check_seed(seed)
+    snap_radius = check_snap_radius(cm, snap_radius)
     s = resolve_endpoint(cm, start, snap_radius=snap_radius, what="start")
     t = resolve_endpoint(cm, goal, snap_radius=snap_radius, what="goal")
     if cm.components[s.cell] != cm.components[t.cell]:
@@ -290,10 +356,6 @@ def plan(
         info = {"graph_cost": res.cost, "tries": res.tries}
         cells, expanded = res.cells, res.expanded
     else:
-        budget = float(time_budget)
-        if not (math.isfinite(budget) and budget > 0):
-            raise InvalidArgumentError(f"time_budget must be a positive number of seconds, "
-                                       f"got {time_budget!r}")
         t0 = time.perf_counter()
         if s.cell == t.cell:
             path_xy, expanded, info = np.array([s.xy]), 1, {}

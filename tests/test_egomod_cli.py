@@ -114,8 +114,9 @@ def test_simulate_preview_writes_a_readable_rrd(tmp_path, capsys):
 
 def test_cameras_cli(tmp_path, capsys):
     out = tmp_path / "scores.json"
+    # 30 s: 10 s gave 30 camera detections, below camera_experiment's minimum of 50
     assert main(["cameras", "--site", "hospital", "--scene", "h12_night_shift", "--duration",
-                 "10", "--json", str(out)]) == 0
+                 "30", "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "Bhattacharyya" in text and "angular sim" in text
     import json

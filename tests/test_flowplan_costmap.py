@@ -271,7 +271,7 @@ def test_from_map_loads_the_site_and_its_places():
     assert cm.inflation_radius == 0.3 and cm.inflated.any()
     assert Costmap.from_map("office").grid == cm.grid  # by shipped name
     assert Costmap.from_map(OFFICE / "map.yaml").grid == cm.grid  # by YAML
-    with pytest.raises(MapFormatError, match="no site"):
+    with pytest.raises(MapFormatError, match="no shipped site"):
         Costmap.from_map("no_such_site_anywhere")
 
 

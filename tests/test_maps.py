@@ -28,9 +28,8 @@ from egomod.maps import (
     resolve_place,
 )
 
-NAV2_MAPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "nav2_maps"
-if not NAV2_MAPS.is_dir():  # the checkout may sit elsewhere than next to shared/
-    NAV2_MAPS = Path("/work/shared/data/nav2_maps")
+# Two real nav2 maps shipped in the repository (provenance: data/nav2_maps/README.md).
+NAV2_MAPS = Path(__file__).resolve().parents[1] / "data" / "nav2_maps"
 
 
 # ---------------------------------------------------------------------- helpers
@@ -69,7 +68,7 @@ def load_pixels(tmp_path: Path, rows, **yaml_keys) -> np.ndarray:
     return m.data[::-1]
 
 
-# ---------------------------------------------------------------------- the shared maps
+# ---------------------------------------------------------------------- the real nav2 maps
 @pytest.mark.parametrize(
     "name, shape, resolution, origin",
     [
@@ -77,7 +76,7 @@ def load_pixels(tmp_path: Path, rows, **yaml_keys) -> np.ndarray:
         ("warehouse", (1674, 1006), 0.03, (-15.1, -25.0)),
     ],
 )
-def test_shared_nav2_maps_load_with_yaml_geometry(name, shape, resolution, origin):
+def test_real_nav2_maps_load_with_yaml_geometry(name, shape, resolution, origin):
     m = OccupancyMap.load(NAV2_MAPS / f"{name}.yaml")
     assert m.grid == GridSpec(origin=origin, resolution=resolution, shape=shape)
     assert m.data.dtype == np.int8 and m.data.shape == shape

@@ -1,6 +1,7 @@
 """Camera model, ray casting, field of view and the egocentric renderer (egomod.sim)."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +26,8 @@ from egomod.sim.render import (
     group_colours,
     walls_and_solids,
 )
+
+MAPS = Path(__file__).resolve().parents[1] / "maps"  # the shipped sites, from any cwd
 
 # Level camera, 90° FOV, 128 x 128: fx = fy = 64 px, (cx, cy) = (64, 64).
 LEVEL = CameraConfig(height_m=1.0, pitch_rad=0.0, hfov_rad=math.pi / 2, width_px=128,
@@ -89,7 +92,7 @@ def test_camera_yaml_round_trip_and_errors(tmp_path):
 
 
 def test_shipped_office_camera_loads():
-    assert CameraConfig.for_site("maps/office") == CameraConfig()
+    assert CameraConfig.for_site(MAPS / "office") == CameraConfig()
 
 
 def test_pose_helpers_round_trip_and_check_the_quaternion():
@@ -318,7 +321,7 @@ def test_shipped_site_colours_are_distinct():
     from egomod.maps import SiteGeometry
 
     for site in ("office", "hospital"):
-        segs, groups, solids = walls_and_solids(SiteGeometry.load(f"maps/{site}"))
+        segs, groups, solids = walls_and_solids(SiteGeometry.load(MAPS / site))
         names = set(groups.tolist()) | {s.group for s in solids}
         cols = group_colours(sorted(names))
         assert len(set(cols.values())) == len(names), site
@@ -373,7 +376,7 @@ def test_furniture_prism_shows_front_and_top_below_its_height():
 def test_rendering_is_deterministic():
     from egomod.maps import SiteGeometry
 
-    g = SiteGeometry.load("maps/office")
+    g = SiteGeometry.load(MAPS / "office")
     cam = CameraConfig()
     pose = pose_from_xy_yaw(2.0, 4.0, 0.3)
     xy = np.array([[5.0, 5.0], [6.0, 4.5], [4.0, 6.5]])
@@ -416,7 +419,7 @@ def test_render_input_checks():
 def test_shipped_sites_render_people_walls_and_doors():
     from egomod.maps import SiteGeometry
 
-    g = SiteGeometry.load("maps/office")
+    g = SiteGeometry.load(MAPS / "office")
     r = Renderer.from_geometry(g, CameraConfig())
     # From the corridor looking north through door_west: the room's far wall shows through
     # the door, framed by the partition (its own colour) on both sides.

@@ -1,6 +1,7 @@
 """Robot routes: loading and checking routes.yaml, driving along a route (egomod.sim.routes)."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ from egomod.sim.raycast import fov_mask
 from egomod.sim.render import walls_and_solids
 from egomod.sim.routes import Route, check_route, drive, load_routes
 
-OFFICE = SiteGeometry.load("maps/office")
+MAPS = Path(__file__).resolve().parents[1] / "maps"  # the shipped sites, from any cwd
+OFFICE = SiteGeometry.load(MAPS / "office")
 
 
 def write(tmp_path, text, places=None):
@@ -95,8 +97,8 @@ def test_segment_through_a_wall_is_an_error(tmp_path):
 
 @pytest.mark.parametrize("site, n_min, n_max", [("office", 3, 4), ("hospital", 6, 10)])
 def test_shipped_routes_are_valid_and_see_the_whole_site(site, n_min, n_max):
-    g = OFFICE if site == "office" else SiteGeometry.load(f"maps/{site}")
-    routes = load_routes(f"maps/{site}/routes.yaml", g, clearance_m=0.35)
+    g = OFFICE if site == "office" else SiteGeometry.load(MAPS / site)
+    routes = load_routes(MAPS / site / "routes.yaml", g, clearance_m=0.35)
     assert n_min <= len(routes) <= n_max
     occ = g.rasterize(0.3)
     walls, _, _ = walls_and_solids(g)

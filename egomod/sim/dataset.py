@@ -16,11 +16,16 @@ One **sample** (paper §III-C, §V-C) is
 * ``ego``: the egocentric detections ``(t, x, y, α)`` of the clip (Local-StefMap's input).
 
 A dataset directory holds one shard per scene (``shard_<scene>.npz``, written atomically)
-and ``manifest.json`` (site, scenes, seed, resolved config, git SHA, every scene file's YAML
-and SHA-256, shard list with sample counts and SHA-256, per-scene OOD statistics, the split
-by scene, the paper's held-out scene and the normalisation constants). Generation is
-resumable: a killed run keeps every finished shard; running the same command again verifies
-them against the manifest and generates only what is missing.
+and ``manifest.json`` (site, the site's content hash, scenes, seed, resolved config, git SHA,
+every scene file's YAML and SHA-256, shard list with sample counts and SHA-256, per-scene OOD
+statistics, the split by scene, the paper's held-out scene and the normalisation constants).
+Generation is resumable: a killed run keeps every finished shard; running the same command
+again verifies them against the manifest and generates only what is missing. A resume refuses
+a folder made from another site, or from the same site since edited (its content hash,
+:func:`egomod.paths.site_hash`, differs), so one dataset never mixes shards of two sites; a
+manifest written before the hash existed has none and resumes unchecked. One process writes a
+folder at a time (``.lock``, :func:`egomod.io.exclusive_lock`); parallel scene workers end with
+their parent, ``kill -9`` included.
 
 Scenes come from the site (``maps/<site>/scenes``, the hand-made "paper" scenes), from a
 folder of scene files (``scenes_dir``, e.g. a family written by ``egomod scenes generate``),
@@ -40,6 +45,9 @@ import hashlib
 import json
 import math
 import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -50,7 +58,7 @@ import numpy as np
 
 from egomod.config import from_mapping, load_yaml_mapping
 from egomod.errors import ConfigError, DatasetError
-from egomod.io import atomic_write, git_sha
+from egomod.io import atomic_write, exclusive_lock, git_sha
 from egomod.mod import DEFAULT_BINS, MapOfDynamics
 
 MANIFEST = "manifest.json"
@@ -473,11 +481,27 @@ def _read_manifest(man: Path) -> dict:
     return manifest
 
 
-def _check_output_dir(out: Path, config: DatasetConfig) -> dict | None:
-    """The manifest to resume from, None for a fresh directory; errors for anything else."""
+def _check_output_dir(out: Path, config: DatasetConfig, site, site_hash: str) -> dict | None:
+    """The manifest to resume from, None for a fresh directory; errors for anything else.
+
+    A manifest of another site, or of this site with another content hash (``site_hash``, of
+    ``site.directory``), is refused: resuming would mix two sites' shards in one dataset. A
+    manifest without ``site_hash`` (written before it was recorded) cannot be checked and is
+    resumed as it is.
+    """
     man = out / MANIFEST
     if man.is_file():
         manifest = _read_manifest(man)
+        if manifest.get("site") != config.site:
+            raise DatasetError(
+                f"{out} holds a dataset of site {manifest.get('site')!r}, not {config.site!r} "
+                "(one dataset is made from one site): use a new --out")
+        old_hash = manifest.get("site_hash")
+        if old_hash is not None and old_hash != site_hash:
+            raise DatasetError(
+                f"{out} was made from site {manifest['site']!r} with hash {old_hash[:12]}…; "
+                f"site {config.site!r} ({site.directory}) now hashes {site_hash[:12]}… (a "
+                "different or edited site): use a new --out")
         old = manifest.get("config", {})
         new = config.to_dict()
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
@@ -528,12 +552,36 @@ def generate(
     on_shard
         Optional callback ``on_shard(scene_name)`` after each shard lands (tests use it to
         interrupt a run).
+
+    Raises
+    ------
+    egomod.errors.LockedError
+        Another process is writing ``out`` (it holds ``out/.lock``).
+    egomod.errors.DatasetError
+        ``out`` holds something else: another config, another site, the same site since
+        edited (its :func:`~egomod.paths.site_hash` differs), or files but no manifest.
+
+    With ``workers > 1`` the scenes run in ``spawn``-ed processes that end with this one
+    (:func:`_worker_init`); SIGTERM stops the run like Ctrl-C (the running scenes are dropped,
+    the landed shards kept: the same command resumes). Spawned workers import the calling
+    script again, so a script that calls this with ``workers > 1`` needs the usual
+    ``if __name__ == "__main__":`` guard.
     """
     from egomod.maps import Site
+    from egomod.paths import site_hash
 
     out = Path(out)
     site = Site.load(config.site)
-    manifest = _check_output_dir(out, config)
+    digest = site_hash(site.directory)
+    with exclusive_lock(out, what="egomod simulate"):
+        return _generate(config, out, site, digest, workers=workers, progress=progress,
+                         on_shard=on_shard)
+
+
+def _generate(config: DatasetConfig, out: Path, site, digest: str, *, workers: int,
+              progress: bool, on_shard) -> dict:
+    """:func:`generate` in the folder ``out`` it holds the lock of."""
+    manifest = _check_output_dir(out, config, site, digest)
     if config.family_count:
         _write_family_scenes(config, site, out / "scenes")  # identical on a resume
     paths = _scene_paths(config, site, out)
@@ -560,6 +608,7 @@ def generate(
             "format": FORMAT,
             "version": VERSION,
             "site": config.site,
+            "site_hash": digest,
             "scenes": scenes,
             "seed": config.seed,
             "config": config.to_dict(),
@@ -600,33 +649,108 @@ def generate(
 
         bar = tqdm(total=len(scenes), initial=len(scenes) - len(todo), desc="scenes",
                    unit="scene")
-    if workers > 1 and len(todo) > 1:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+    try:
+        if workers > 1 and len(todo) > 1:
+            import multiprocessing
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(_timed_scene, config, k, s, paths[s]): s for k, s in todo}
-            for fut in as_completed(futs):
-                # pop: a finished future holds its shard's arrays (~40 MB for a hospital
-                # scene) for as long as it is referenced; 200 scenes would pile up 8 GB
-                name = futs.pop(fut)
-                arrays, seconds = fut.result()
-                del fut
-                land(name, arrays, seconds)
-                del arrays
+            # "spawn": the workers are our own children (the death signal of _worker_init is
+            # tied to us; forkserver's would be the server's), fresh interpreters that inherit
+            # no signal handler nor lock of ours.
+            pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                       initargs=(os.getpid(),),
+                                       mp_context=multiprocessing.get_context("spawn"))
+            restore = _raise_on_sigterm()
+            try:
+                futs = {pool.submit(_timed_scene, config, k, s, paths[s]): s for k, s in todo}
+                while futs:
+                    # A timed wait: a signal may land in another thread, and its Python handler
+                    # runs only when this (main) thread wakes; an untimed one could sleep a scene.
+                    done, _ = wait(futs, timeout=0.5, return_when=FIRST_COMPLETED)
+                    for fut in sorted(done, key=lambda f: scenes.index(futs[f])):
+                        # pop: a finished future holds its shard's arrays (~40 MB for a hospital
+                        # scene) for as long as it is referenced; 200 scenes would pile up 8 GB
+                        name = futs.pop(fut)
+                        arrays, seconds = fut.result()
+                        del fut
+                        land(name, arrays, seconds)
+                        del arrays
+                        if bar is not None:
+                            bar.update()
+                    del done
+            except BaseException:
+                # Interrupted (Ctrl-C, SIGTERM) or a scene failed: stop the scenes still running
+                # rather than wait for them; the shards that landed stay, so the run resumes.
+                # (Before shutdown: it drops the pool's list of processes.)
+                for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                    proc.terminate()
+                pool.shutdown(wait=True, cancel_futures=True)  # at once: no worker left to wait
+                raise
+            else:
+                pool.shutdown(wait=True)
+            finally:
+                restore()
+        else:
+            for k, s in todo:
+                arrays, seconds = _timed_scene(config, k, s, paths[s])
+                land(s, arrays, seconds)
                 if bar is not None:
                     bar.update()
-    else:
-        for k, s in todo:
-            arrays, seconds = _timed_scene(config, k, s, paths[s])
-            land(s, arrays, seconds)
-            if bar is not None:
-                bar.update()
-    if bar is not None:
-        bar.close()
+    finally:  # also when interrupted: the bar's last line before the error's
+        if bar is not None:
+            bar.close()
     manifest["generation_seconds"] = round(
         manifest.get("generation_seconds", 0.0) + time.perf_counter() - t_start, 2)
     _finalise(out, manifest, config)
     return manifest
+
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Initializer of a scene worker: end when the parent process ends, ``kill -9`` included.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` has the kernel send SIGTERM when the parent
+    dies; a parent that died before the call is caught by the ``getppid`` check after it.
+    Elsewhere (or if prctl fails) a daemon thread polls ``getppid`` once a second: an orphan
+    is re-parented, so its parent pid changes. Either way SIGTERM's default action (end) is
+    restored, and the worker ends without waiting for its scene.
+    """
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    armed = False
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:  # the parent is already gone
+        os._exit(1)
+    if not armed:
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _raise_on_sigterm():
+    """Turn SIGTERM into KeyboardInterrupt (an orderly stop) until the returned call undoes it.
+
+    Only in the main thread (elsewhere signal handlers cannot be set; nothing is changed).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    return lambda: signal.signal(signal.SIGTERM, old)
 
 
 def _timed_scene(config: DatasetConfig, k: int, name: str, path: Path) -> tuple[dict, float]:
@@ -722,6 +846,11 @@ class Dataset:
     @property
     def scenes(self) -> list[str]:
         return list(self.manifest["scenes"])
+
+    @property
+    def site_hash(self) -> str | None:
+        """The content hash of the site the dataset was made from (None: not recorded)."""
+        return self.manifest.get("site_hash")
 
     @property
     def test_scene(self) -> str | None:

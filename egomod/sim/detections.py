@@ -31,6 +31,16 @@ from egomod.errors import ConfigError, InvalidArgumentError
 from egomod.io import one_line
 from egomod.mod import MapOfDynamics
 
+CAMERA_DETECTOR_RATE_HZ = 2.5
+"""Default rate [Hz] of the external cameras' person detector (:func:`camera_detections`)."""
+
+MIN_COMPARE_DETECTIONS = 50
+"""Directed detections each MoD needs before :func:`camera_experiment` compares them. Fewer
+fill only single-detection cells, whose entropy is 0: at 10 s of the quiet
+``h12_night_shift`` (30 camera detections) the two entropy maps shared no cell (Bhattacharyya
+distance ∞), at 20 s (78) they did. With no detection at all every JS divergence is 0, which
+reads as perfect agreement."""
+
 DEFAULT_GATE = 0.6
 """Association gate [m]: the farthest a person is assumed to move between two frames (at
 10 Hz this is 6 m/s, far above walking speed, yet below the usual spacing of two people)."""
@@ -321,7 +331,7 @@ def camera_detections(
     *,
     seed: int,
     fuse_radius: float = 0.4,
-    detector_rate_hz: float | None = 2.5,
+    detector_rate_hz: float | None = CAMERA_DETECTOR_RATE_HZ,
     **kwargs,
 ) -> np.ndarray:
     """Detections ``(t, x, y, α)`` as static external cameras would produce them.
@@ -485,7 +495,26 @@ def camera_experiment(
     view, range, walls, detection probability, noise, fusion, nearest-neighbour α), on the
     site's 0.30 m grid, and scores them with :func:`compare_mods`. ``coverage`` is the share
     of free cells that at least one camera sees.
+
+    Raises
+    ------
+    InvalidArgumentError
+        For a ``duration_s`` shorter than two detector frames (``1 / 2.5 Hz`` = 0.4 s: no
+        camera detection can have a direction), and, after the simulation, when either MoD
+        has fewer than :data:`MIN_COMPARE_DETECTIONS` directed detections or a score is not
+        finite (:func:`check_comparable`): too little data, not agreement.
     """
+    min_duration = 1.0 / CAMERA_DETECTOR_RATE_HZ
+    try:
+        dur = float(duration_s)
+    except (TypeError, ValueError):
+        dur = math.nan
+    if not (math.isfinite(dur) and dur >= min_duration):
+        raise InvalidArgumentError(
+            f"duration {duration_s!r} s is too short to compare MoDs: a camera detection's "
+            f"direction needs two detector frames, {min_duration:g} s apart at "
+            f"{CAMERA_DETECTOR_RATE_HZ:g} Hz, and the comparison at least "
+            f"{MIN_COMPARE_DETECTIONS} detections on each side (tens of seconds)")
     from egomod.maps import Site
     from egomod.sim.crowd import simulate
     from egomod.sim.render import walls_and_solids
@@ -516,5 +545,35 @@ def camera_experiment(
     seen = np.zeros(len(pts), dtype=bool)
     for cam_model in sensors:
         seen |= cam_model.sees(pts, segments)
-    return CameraExperiment(simulator=sim, cameras=cam, scores=compare_mods(sim, cam),
+    scores = compare_mods(sim, cam)
+    check_comparable(sim, cam, scores, what=f"{duration_s:g} s of {s.name} / {scene}")
+    return CameraExperiment(simulator=sim, cameras=cam, scores=scores,
                             coverage=float(seen.mean()) if len(pts) else 0.0)
+
+
+def check_comparable(simulator: MapOfDynamics, cameras: MapOfDynamics, scores: dict, *,
+                     what: str = "the run",
+                     min_detections: int = MIN_COMPARE_DETECTIONS) -> None:
+    """Refuse a comparison that measures too little data rather than agreement.
+
+    Each MoD needs ``min_detections`` directed detections (its total flow), the two must
+    share an observed cell, and every score of :func:`compare_mods` must be finite (a
+    Bhattacharyya distance is ∞ when two maps share no cell). Raises
+    :class:`~egomod.errors.InvalidArgumentError` naming both counts and the minimum.
+    """
+    n_cam = int(round(float(cameras.flow.sum())))
+    n_sim = int(round(float(simulator.flow.sum())))
+    counts = (f"the cameras made {n_cam} directed detections and the simulator {n_sim} in "
+              f"{what}")
+    if min(n_cam, n_sim) < min_detections:
+        raise InvalidArgumentError(
+            f"too few detections to compare MoDs: {counts}; each side needs at least "
+            f"{min_detections} (use a longer duration; the default is 300 s)")
+    bad = [k for k, v in scores.items() if not math.isfinite(float(v))]
+    if bad:
+        name = bad[0].split("_")[0]
+        why = ("no cell is observed by both MoDs" if bad[0].endswith("angular_similarity")
+               else f"no cell is > 0 in both {name} maps")
+        raise InvalidArgumentError(
+            f"too little data to compare MoDs: {counts}, and {bad[0]} is {scores[bad[0]]} "
+            f"({why}); use a longer duration")
