@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from egomod.errors import EgoModError, InvalidArgumentError
+from egomod.io import one_line
 
 EXIT_USAGE = 2
 
@@ -521,10 +522,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return COMMANDS[key](args)
     except EgoModError as exc:
-        print(f"egomod: error: {exc}", file=sys.stderr)
+        print(f"egomod: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
-    except OSError as exc:  # e.g. an output folder that does not exist
-        print(f"egomod: error: {exc}", file=sys.stderr)
+    except OSError as exc:  # e.g. a recording's folder that does not exist
+        if getattr(exc, "filename", None) and getattr(exc, "strerror", None):
+            msg = f"cannot write or read {exc.filename}: {exc.strerror}"
+        else:
+            msg = one_line(exc)
+        print(f"egomod: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("egomod: interrupted", file=sys.stderr)

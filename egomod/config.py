@@ -86,6 +86,15 @@ def unique_key_loader(strings: bool):
     return Loader
 
 
+def safe_load_unique(text: str):
+    """``yaml.safe_load(text)``, refusing a key repeated in one mapping.
+
+    Raises :class:`DuplicateKeyError` (a ``yaml.YAMLError``, so a caller's YAML error handling
+    reports it) naming the key and both lines.
+    """
+    return yaml.load(text, Loader=unique_key_loader(False))
+
+
 def load_yaml_mapping(path: str | os.PathLike, *, what: str = "config",
                       error: type[Exception] = ConfigError, strings: bool = False) -> dict:
     """The mapping in a YAML file (an empty file is ``{}``); one-line errors naming the file.

@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from egomod.errors import InvalidArgumentError, ModFormatError, TrajectoryFormatError
-from egomod.grid import GridSpec
+from egomod.errors import GridError, InvalidArgumentError, ModFormatError, TrajectoryFormatError
+from egomod.grid import MAX_CELLS_ENV, GridSpec, format_bytes, max_cells
 from egomod.io import atomic_write, git_sha
 
 DEFAULT_BINS = 8
@@ -99,6 +99,13 @@ def _accumulate(x, y, a, w, grid: GridSpec, bins: int) -> tuple[np.ndarray, int,
     grid, or non-finite) go to a sentinel slot past the end instead of being compacted out.
     """
     sentinel = grid.size * bins
+    # The cell budget is sized for DEFAULT_BINS histogram slots per cell; more bins use more.
+    if grid.size * bins > max_cells() * DEFAULT_BINS:
+        raise GridError(
+            f"a histogram of {grid.rows} x {grid.cols} cells x {bins} bins needs "
+            f"{format_bytes(8 * grid.size * bins)}, more than the cell budget of {max_cells():,} "
+            f"cells allows at {DEFAULT_BINS} bins; use fewer bins or a coarser grid (or raise "
+            f"{MAX_CELLS_ENV})")
     h = np.zeros(sentinel + 1)
     n_kept = n_nonfinite = 0
     for s in range(0, x.size, _CHUNK):
@@ -129,9 +136,17 @@ def _accumulate(x, y, a, w, grid: GridSpec, bins: int) -> tuple[np.ndarray, int,
     return h[:sentinel].reshape(grid.rows, grid.cols, bins), n_kept, n_nonfinite
 
 
+MAX_BINS = 360
+"""Most direction bins a MoD may have (1° each; the design's B is 8). The histogram array is
+``rows × cols × B`` float64, which the cell budget (sized for 8 bins) does not cover beyond
+that: 20 M cells × 360 bins would be 58 GB."""
+
+
 def _check_bins(bins) -> int:
     if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 2:
         raise InvalidArgumentError(f"bins must be an integer >= 2, got {bins!r}")
+    if bins > MAX_BINS:
+        raise InvalidArgumentError(f"bins must be <= {MAX_BINS} (1 degree each), got {bins}")
     return int(bins)
 
 

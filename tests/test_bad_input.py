@@ -89,6 +89,11 @@ def bad(tmp_path_factory) -> Path:
     (d / "traj_cols.txt").write_text("1 2 3\n")
     (d / "traj_far.txt").write_text("0\t1\t0\t0.0\t0.0\n10\t1\t0\t1e7\t0.0\n")
     (d / "traj_nan.txt").write_text("0\t1\t0\tnan\t0.0\n10\t1\t0\t1.0\t0.0\n")
+    # a scene folder whose scene file repeats a key
+    scenes = d / "dup_scenes"
+    scenes.mkdir()
+    text = (OFFICE / "scenes" / "office_base.yaml").read_text()
+    (scenes / "office_twice.yaml").write_text(text + "\ndt_s: 0.02\n")
     # configs
     (d / "cfg_unknown.yaml").write_text("bogus_key: 1\n")
     (d / "cfg_list.yaml").write_text("- 1\n- 2\n")
@@ -190,6 +195,8 @@ CASES = [
                                          "--resolution", "0", "--out", "{out}/m.npz"], "'0'"),
     ("build-bins", "egomod", ["mod", "build", "--trajectories", str(STUDENTS), "--bins", "1",
                               "--out", "{out}/m.npz"], "got 1"),
+    ("build-bins-many", "egomod", ["mod", "build", "--trajectories", str(STUDENTS), "--bins",
+                                   "100000", "--out", "{out}/m.npz"], "100000"),
     ("build-margin", "egomod", ["mod", "build", "--trajectories", str(STUDENTS), "--margin",
                                 "-1", "--out", "{out}/m.npz"], "-1"),
     ("build-frame-rate", "egomod", ["mod", "build", "--trajectories", str(STUDENTS),
@@ -220,6 +227,11 @@ CASES = [
     ("simulate-scenes-dir-missing", "egomod", ["simulate", "--site", "office", "--scenes-dir",
                                                "{bad}/no_scenes", "--out", "{out}/ds"],
      "no_scenes"),
+    ("simulate-scene-duplicate-key", "egomod", ["simulate", "--site", "office", "--scenes-dir",
+                                                "{bad}/dup_scenes", "--out", "{out}/ds"],
+     "'dt_s' is given twice"),
+    ("simulate-into-a-file", "egomod", ["simulate", "--site", "office", "--out",
+                                        "{bad}/text.npz"], "text.npz"),
     # egomod train
     ("train-no-data", "egomod", ["train", "--data", "{bad}/no_data", "--out", "{out}/run"],
      "no_data"),
@@ -337,7 +349,7 @@ def _api_cases():
     from egomod.encoders import make_encoder
     from egomod.grid import GridSpec
     from egomod.maps import OccupancyMap
-    from egomod.mod import read_trajectories
+    from egomod.mod import MapOfDynamics, read_trajectories
     from egomod.predict import Predictor
     from egomod.sim.dataset import DatasetConfig
     from flowplan.costmap import Costmap, CostWeights
@@ -362,6 +374,9 @@ def _api_cases():
         ("trajectories", lambda b: read_trajectories(b / "traj_cols.txt"), "traj_cols.txt"),
         ("checkpoint-text", lambda b: Predictor.from_checkpoint(b / "text.pt"), "text.pt"),
         ("encoder-name", lambda b: make_encoder("sonar"), "'sonar'"),
+        ("histogram-bins", lambda b: MapOfDynamics.from_detections(
+            [1.0], [1.0], [0.0], grid=GridSpec.from_bounds(0.0, 0.0, 1200.0, 1200.0, 0.3),
+            bins=360), "360 bins"),
         ("dataset-config", lambda b: from_mapping(DatasetConfig, {"bogus": 1}, where="cfg"),
          "bogus"),
     ]
@@ -370,7 +385,7 @@ def _api_cases():
 API_IDS = ["grid-resolution", "grid-budget", "mod-entropy", "mod-direction", "mod-valid-flow",
            "weights-negative", "weights-huge", "costmap-site", "plan-planner", "plan-place",
            "map-huge-header", "trajectories", "checkpoint-text", "encoder-name",
-           "dataset-config"]
+           "histogram-bins", "dataset-config"]
 
 
 @pytest.mark.parametrize("case_id", API_IDS)

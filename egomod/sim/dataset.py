@@ -590,6 +590,10 @@ def _generate(config: DatasetConfig, out: Path, site, digest: str, *, workers: i
     if unknown:
         where = config.scenes_dir or f"site {config.site!r}"
         raise ConfigError(f"unknown scene(s) {unknown} in {where}: {sorted(paths)}")
+    from egomod.sim.scene import load_scene
+
+    for name in scenes:  # every scene file checked before the first is simulated
+        load_scene(paths[name], places=site.places, geometry=site.geometry)
     files = {}
     for name in scenes:  # the file's name only: no path of this machine in the manifest
         text = paths[name].read_text(encoding="utf-8")

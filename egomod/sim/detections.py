@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from egomod.config import safe_load_unique
 from egomod.errors import ConfigError, InvalidArgumentError
 from egomod.io import one_line
 from egomod.mod import MapOfDynamics
@@ -246,7 +247,7 @@ def load_cameras(path: str | os.PathLike) -> list[SensorModel]:
     """
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = safe_load_unique(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such cameras file") from None
     except yaml.YAMLError as exc:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from egomod.config import safe_load_unique
 from egomod.errors import ConfigError, InvalidArgumentError
 from egomod.io import one_line
 from egomod.sim.camera import pose_from_xy_yaw
@@ -164,7 +165,7 @@ def load_routes(
     """
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        doc = safe_load_unique(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"routes file {path} does not exist") from None
     except OSError as e:

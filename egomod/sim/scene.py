@@ -54,6 +54,7 @@ from typing import Any
 
 import yaml
 
+from egomod.config import safe_load_unique
 from egomod.errors import ConfigError
 from egomod.io import one_line
 from egomod.sim.yaml_reader import FieldReader, Point
@@ -552,7 +553,7 @@ def load_scene(
     except OSError as e:
         raise ConfigError(f"{path}: cannot read scene file ({e.strerror})") from e
     try:
-        data = yaml.safe_load(raw.decode("utf-8"))
+        data = safe_load_unique(raw.decode("utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as e:
         raise ConfigError(f"{path}: not valid YAML: {one_line(e)}") from e
     site = _site_dir_of(path)
