@@ -1,40 +1,51 @@
-"""Benchmark: flowplan's grid A* and OMPL planners against references, side by side.
+"""Benchmark: flowplan's compiled grid A* against references, as ratios measured in one run.
 
-1. **Hospital with a MoD** (``maps/hospital/mod.npz`` if shipped, else a synthetic
-   circulation): our A* vs ``networkx.astar_path`` on the same graph
-   (``Costmap.to_networkx()``, same octile heuristic), and vs a pure-Python ``heapq`` A*
-   (flat arrays, lazy deletion; the design alternative, kept here as the reference). Costs must
-   agree to 1e-9; target: ≥ 20× networkx.
-2. **nav2 warehouse** (``data/nav2_maps/warehouse.yaml``, 1674 × 1006 cells at 0.03 m,
-   robot radius 0.3 m): corner to corner of the largest free component. Target: A* ≤ 1 s
-   median. ``scipy.sparse.csgraph.dijkstra`` from the start (whole map, compiled) is the
-   reference.
-3. **OMPL planners** on the hospital under a 2 s budget: cost relative to the A* optimum
-   (signed: negative = cheaper than the 8-connected grid, the continuous advantage).
+1. **Queries** (office without and with its MoD, hospital with a MoD, nav2 warehouse): random
+   pairs of free cells of the largest component (seeded); for every pair the methods run
+   *interleaved* (ours, ``networkx.astar_path`` on ``Costmap.to_networkx()`` with the octile
+   heuristic, the former scipy implementation ``scipy_astar_cells``, a whole-map
+   ``scipy.sparse.csgraph.dijkstra`` from the start on the same graph, and on flow-free maps
+   ``skimage.graph.MCP_Geometric``), ``--repeat`` times, and each pair's ratio is the ratio of
+   its medians. Costs must agree to 1e-9 with networkx and with the former implementation
+   (MCP cuts corners, so its cost is only reported). Target: ≥ 20× networkx (median ratio).
+2. **Scaling**: corner to corner on the warehouse at 1×, 2× and 4× its cells (2× per axis is
+   4×; its lower half is 2×): time, settled nodes, and the exponents ``d log t / d log N``
+   and ``d log t / d log settled``. Targets: 1× ≤ 100 ms, time ∝ settled^≤1.05.
+3. **Build at scale** (a subprocess, so peak memory is its own): the 3.4 M-cell map (2×
+   warehouse, lower half, 0.015 m) with a synthetic MoD on its grid; build + edge costs wall
+   time, peak RSS, and tracemalloc's peak of the build itself. Target ≤ 5 s and ≤ 600 MB.
+4. **Cold start**: ``flowplan plan --start A --goal B`` on the office, wall time of fresh
+   processes with the numba cache warm, and once with an empty ``NUMBA_CACHE_DIR`` (compile).
+5. **OMPL** on the hospital (``--no-ompl`` skips): cost relative to the A* optimum.
 
-Times are medians. Prints a markdown table and appends it to ``benchmarks/RESULTS.md``.
+Prints markdown tables and appends them to ``benchmarks/RESULTS.md``.
 
-    python benchmarks/bench_planners.py [--repeat 7] [--ompl-budget 2.0] [--no-ompl]
+    python benchmarks/bench_planners.py [--pairs 20] [--repeat 5] [--no-ompl] [--no-scale]
 """
 
 from __future__ import annotations
 
 import argparse
-import heapq
 import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import networkx as nx
 import numpy as np
-from results import append_results, markdown_table, median_time
+from results import append_results, markdown_table
 from scipy.sparse import csgraph
 
+from egomod.grid import GridSpec
+from egomod.maps import OccupancyMap
 from egomod.mod import MapOfDynamics
 from egomod.paths import maps_dir
 from flowplan import Costmap, plan
-from flowplan.costmap import MOVE_DI, MOVE_DJ
-from flowplan.planners.astar import astar_cells
+from flowplan.planners.astar import astar_cells, scipy_astar_cells
 
 REPO = Path(__file__).resolve().parent.parent
 WAREHOUSE = REPO / "data" / "nav2_maps" / "warehouse.yaml"  # shipped, data/README.md
@@ -66,52 +77,6 @@ def synthetic_mod(grid, loops=HOSPITAL_LOOPS, *, per_m=60.0, seed=0) -> MapOfDyn
                                          metadata={"source": "synthetic circulation"})
 
 
-def heapq_astar(cm: Costmap, start, goal):
-    """The pure-Python reference: heapq of (f, idx), flat lists, lazy deletion."""
-    rows, cols = cm.shape
-    w = cols + 2  # padded: moves never leave the array
-    ec = np.full((rows + 2, w, 8), math.inf)
-    ec[1:-1, 1:-1] = cm.edge_costs
-    ecm = memoryview(ec.ravel())
-    offs = [int(MOVE_DI[k]) * w + int(MOVE_DJ[k]) for k in range(8)]
-    gi, gj = goal[0] + 1, goal[1] + 1
-    di = np.abs(np.arange(rows + 2) - gi)[:, None]
-    dj = np.abs(np.arange(w) - gj)[None, :]
-    h = (cm.grid.resolution * (np.maximum(di, dj) + (SQRT2 - 1) * np.minimum(di, dj))).ravel()
-    h = h.tolist()
-    n = (rows + 2) * w
-    s = (start[0] + 1) * w + start[1] + 1
-    t = gi * w + gj
-    g = [math.inf] * n
-    closed = bytearray(n)
-    g[s] = 0.0
-    heap = [(h[s], s)]
-    pop, push, inf = heapq.heappop, heapq.heappush, math.inf
-    moves = list(enumerate(offs))
-    expanded = 0
-    while heap:
-        _, u = pop(heap)
-        if closed[u]:
-            continue
-        closed[u] = 1
-        expanded += 1
-        if u == t:
-            return g[t], expanded
-        gu, base = g[u], u * 8
-        for k, o in moves:
-            c = ecm[base + k]
-            if c == inf:
-                continue
-            v = u + o
-            if closed[v]:
-                continue
-            ng = gu + c
-            if ng < g[v]:
-                g[v] = ng
-                push(heap, (ng + h[v], v))
-    return math.inf, expanded
-
-
 def octile(cm: Costmap):
     r = cm.grid.resolution
 
@@ -122,88 +87,212 @@ def octile(cm: Costmap):
     return h
 
 
-def bench_hospital(repeat: int):
-    site = maps_dir() / "hospital"
-    mod_file = site / "mod.npz"
-    base = Costmap.from_map(site)
-    if mod_file.is_file():
-        mod, mod_name = MapOfDynamics.load(mod_file), "maps/hospital/mod.npz"
-    else:
-        mod, mod_name = synthetic_mod(base.grid), "synthetic circulation"
-    cm = Costmap.from_map(site, mod=mod)
-    cm.graph  # noqa: B018 - built once, like the networkx graph below
-    G = cm.to_networkx()
-    h = octile(cm)
-    pairs = [("A", "B"), ("B", "A"), ("entrance", "ward_8"), ("ward_3", "reception")]
-    rows = []
-    for a, b in pairs:
-        s = plan(cm, a, b).start.cell
-        t = plan(cm, a, b).goal.cell
-        ours = astar_cells(cm, s, t)
-        nx_path = nx.astar_path(G, s, t, heuristic=h, weight="weight")
-        nx_cost = nx.path_weight(G, nx_path, "weight")
-        hq_cost, hq_exp = heapq_astar(cm, s, t)
-        assert abs(ours.cost - nx_cost) <= 1e-9 * max(1.0, nx_cost), (ours.cost, nx_cost)
-        assert abs(ours.cost - hq_cost) <= 1e-9 * max(1.0, hq_cost), (ours.cost, hq_cost)
-        t_ours = median_time(lambda s=s, t=t: astar_cells(cm, s, t), repeat=repeat)
-        t_plan = median_time(lambda a=a, b=b: plan(cm, a, b), repeat=repeat)
-        t_nx = median_time(lambda s=s, t=t: nx.astar_path(G, s, t, heuristic=h,
-                                                          weight="weight"), repeat=repeat)
-        t_hq = median_time(lambda s=s, t=t: heapq_astar(cm, s, t), repeat=max(3, repeat // 2))
-        rows.append((f"{a} → {b}", f"{ours.cost:.3f}", f"{abs(ours.cost - nx_cost):.1e}",
-                     ours.expanded, f"{t_ours * 1e3:.2f}", f"{t_plan * 1e3:.2f}",
-                     f"{t_nx * 1e3:.1f}", f"{t_nx / t_ours:.0f}×", f"{t_hq * 1e3:.1f}",
-                     f"{t_hq / t_ours:.1f}×"))
-    head = ("route", "A* cost [m]", "|Δ nx|", "A* settled", "A* [ms]", "plan() [ms]",
-            "networkx [ms]", "nx / A*", "heapq A* [ms]", "heapq / A*")
-    title = (f"hospital {cm.shape[0]}×{cm.shape[1]} cells @ {cm.grid.resolution:g} m, "
-             f"MoD: {mod_name}, default weights, inflation {cm.inflation_radius:g} m")
-    return title, markdown_table(head, rows), cm
-
-
-def bench_warehouse(repeat: int):
-    t0 = time.perf_counter()
-    cm = Costmap.from_map(WAREHOUSE)
-    gr = cm.graph
-    build = time.perf_counter() - t0
+def largest_component_cells(cm: Costmap) -> np.ndarray:
     labels = cm.components
     big = int(np.argmax(np.bincount(labels.ravel())[1:])) + 1
-    ii, jj = np.nonzero(labels == big)
-    a, b = int(np.argmin(ii + jj)), int(np.argmax(ii + jj))
-    s, t = (int(ii[a]), int(jj[a])), (int(ii[b]), int(jj[b]))
-    res = astar_cells(cm, s, t)
-    t_astar = median_time(lambda: astar_cells(cm, s, t), repeat=repeat)
+    return np.argwhere(labels == big)
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def _mcp(cm: Costmap):
+    """skimage's MCP_Geometric on the flow-free map (unit cost per metre, lethal = inf)."""
+    from skimage.graph import MCP_Geometric
+
+    costs = np.where(cm.lethal, np.inf, 1.0)
+    return MCP_Geometric(costs, fully_connected=True)
+
+
+def bench_queries(name: str, cm: Costmap, pairs: int, repeat: int, seed: int,
+                  *, with_nx: bool = True):
+    """Per-pair interleaved timings; returns (summary row, ratio dict)."""
+    rng = np.random.default_rng(seed)
+    cells = largest_component_cells(cm)
+    flow_free = not cm.has_flow
+    cm.graph  # noqa: B018 - built once for the references
+    G = cm.to_networkx() if with_nx else None
+    h = octile(cm)
+    graph = cm.graph.to_scipy()
+    mcp = _mcp(cm) if flow_free else None
+    astar_cells(cm, tuple(cells[0]), tuple(cells[-1]))  # workspace + kernel, once
     cols = cm.shape[1]
-    src = s[0] * cols + s[1]
-    graph = gr.to_scipy()
+    per = {k: [] for k in ("ours", "nx", "ref", "dij", "mcp")}
+    settled, worst_nx, worst_ref, mcp_rel = [], 0.0, 0.0, []
+    for _ in range(pairs):
+        a, b = rng.choice(len(cells), 2, replace=False)
+        s, t = tuple(int(v) for v in cells[a]), tuple(int(v) for v in cells[b])
+        times = {k: [] for k in per}
+        for _ in range(repeat):  # interleaved: one of each, then again
+            dt, ours = _timed(lambda s=s, t=t: astar_cells(cm, s, t))
+            times["ours"].append(dt)
+            if G is not None:
+                dt, path = _timed(lambda s=s, t=t: nx.astar_path(G, s, t, heuristic=h,
+                                                                 weight="weight"))
+                times["nx"].append(dt)
+            dt, ref = _timed(lambda s=s, t=t: scipy_astar_cells(cm, s, t))
+            times["ref"].append(dt)
+            dt, _ = _timed(lambda s=s: csgraph.dijkstra(graph, directed=True,
+                                                        indices=s[0] * cols + s[1]))
+            times["dij"].append(dt)
+            if mcp is not None:
+                dt, (cum, _) = _timed(lambda s=s, t=t: mcp.find_costs([s], [t]))
+                times["mcp"].append(dt)
+        if G is not None:
+            nx_cost = nx.path_weight(G, path, "weight")
+            worst_nx = max(worst_nx, abs(ours.cost - nx_cost) / max(1.0, nx_cost))
+        worst_ref = max(worst_ref, abs(ours.cost - ref.cost) / max(1.0, ref.cost))
+        if mcp is not None:
+            mcp_rel.append(float(cum[t]) * cm.grid.resolution / ours.cost - 1.0)
+        settled.append(ours.expanded)
+        for k in per:
+            if times[k]:
+                per[k].append(statistics.median(times[k]))
+    assert worst_nx <= 1e-9 and worst_ref <= 1e-9, (name, worst_nx, worst_ref)
+    ours = np.array(per["ours"])
 
-    def full_dijkstra():
-        return csgraph.dijkstra(graph, directed=True, indices=src)
+    def ratio(k):
+        return np.array(per[k]) / ours if per[k] else None
 
-    dist = full_dijkstra()
-    t_dij = median_time(full_dijkstra, repeat=max(3, repeat // 2))
-    d_goal = float(dist[t[0] * cols + t[1]])
-    assert abs(d_goal - res.cost) <= 1e-9 * d_goal, (d_goal, res.cost)
-    hq_cost, hq_exp = heapq_astar(cm, s, t)
-    t_hq = median_time(lambda: heapq_astar(cm, s, t), repeat=1, warmup=0)
-    assert abs(hq_cost - res.cost) <= 1e-9 * res.cost
-    settled = int(np.isfinite(dist).sum())
-    head = ("what", "time [s]", "cost [m]", "nodes settled", "note")
-    rows = [
-        ("flowplan A* (astar_cells)", f"{t_astar:.3f}", f"{res.cost:.3f}", res.expanded,
-         f"{res.tries} limit tr{'y' if res.tries == 1 else 'ies'}"),
-        ("scipy csgraph.dijkstra, whole map", f"{t_dij:.3f}", f"{d_goal:.3f}", settled,
-         "compiled reference, no goal"),
-        ("pure-Python heapq A*", f"{t_hq:.3f}", f"{hq_cost:.3f}", hq_exp, "one run"),
-        ("costmap + CSR graph build (once)", f"{build:.3f}", "", gr.indices.size,
-         "edges"),
-    ]
-    sx, sy = cm.center_of(s)
-    gx, gy = cm.center_of(t)
-    title = (f"nav2 warehouse {cm.shape[0]}×{cm.shape[1]} cells @ {cm.grid.resolution:g} m, "
-             f"inflation {cm.inflation_radius:g} m, ({sx:.2f}, {sy:.2f}) → ({gx:.2f}, {gy:.2f})"
-             f" m, no MoD")
+    def fmt(k):
+        r = ratio(k)
+        if r is None:
+            return "—"
+        return f"{np.median(r):.1f}× (min {r.min():.1f}×)"
+
+    row = (name, f"{cm.shape[0]}×{cm.shape[1]}", pairs, f"{np.median(settled):.0f}",
+           f"{1e3 * np.median(ours):.3f}", fmt("nx"), fmt("ref"), fmt("dij"),
+           fmt("mcp") + (f", cost {100 * np.median(mcp_rel):+.2f} %" if mcp_rel else ""),
+           f"{max(worst_nx, worst_ref):.0e}")
+    return row
+
+
+def corner_pair(cm: Costmap):
+    cells = largest_component_cells(cm)
+    ii, jj = cells[:, 0], cells[:, 1]
+    a, b = int(np.argmin(ii + jj)), int(np.argmax(ii + jj))
+    return (int(ii[a]), int(jj[a])), (int(ii[b]), int(jj[b]))
+
+
+def warehouse_at(scale: int, *, half: bool = False):
+    """The warehouse upsampled ``scale``× per axis (optionally its lower half only)."""
+    m = OccupancyMap.load(WAREHOUSE)
+    occ = np.repeat(np.repeat(m.occupied, scale, 0), scale, 1)
+    unk = np.repeat(np.repeat(m.unknown, scale, 0), scale, 1)
+    if half:
+        occ, unk = occ[: occ.shape[0] // 2].copy(), unk[: unk.shape[0] // 2].copy()
+    g = GridSpec(origin=m.grid.origin, resolution=m.grid.resolution / scale, shape=occ.shape)
+    return occ, unk, g
+
+
+def bench_scaling(repeat: int):
+    rows, pts = [], []
+    for label, scale, half in (("1×", 1, False), ("2×", 2, True), ("4×", 2, False)):
+        occ, unk, g = warehouse_at(scale, half=half)
+        t0 = time.perf_counter()
+        cm = Costmap.build(occ, g, unknown=unk, inflation_radius=0.3)
+        cm.edge_costs  # noqa: B018
+        build = time.perf_counter() - t0
+        s, t = corner_pair(cm)
+        res = astar_cells(cm, s, t)
+        ts = []
+        for _ in range(repeat):
+            dt, _ = _timed(lambda cm=cm, s=s, t=t: astar_cells(cm, s, t))
+            ts.append(dt)
+        t_ours = statistics.median(ts)
+        note = ""
+        if scale == 1:
+            dt_ref, ref = _timed(lambda cm=cm, s=s, t=t: scipy_astar_cells(cm, s, t))
+            dt_ref2, _ = _timed(lambda cm=cm, s=s, t=t: scipy_astar_cells(cm, s, t))
+            assert abs(ref.cost - res.cost) <= 1e-9 * res.cost
+            note = f"former scipy A* {1e3 * min(dt_ref, dt_ref2):.0f} ms, same cost"
+        pts.append((cm.grid.size, res.expanded, t_ours))
+        rows.append((label, f"{cm.shape[0]}×{cm.shape[1]} @ {g.resolution:g} m",
+                     f"{cm.grid.size / 1e6:.2f} M", f"{build:.2f}", f"{res.cost:.3f}",
+                     res.expanded, f"{1e3 * t_ours:.1f}",
+                     f"{1e9 * t_ours / res.expanded:.0f}", note))
+        del cm
+    (n0, e0, t0_), (n2, e2, t2_) = pts[0], pts[-1]
+    exp_n = math.log(t2_ / t0_) / math.log(n2 / n0)
+    exp_e = math.log(t2_ / t0_) / math.log(e2 / e0)
+    head = ("map", "cells", "N", "build [s]", "cost [m]", "settled", "A* [ms]",
+            "ns / settled", "note")
+    title = (f"warehouse scaling, corner to corner, no MoD: time ∝ N^{exp_n:.2f}, "
+             f"∝ settled^{exp_e:.2f} (1× → 4×)")
     return title, markdown_table(head, rows)
+
+
+BUILD_PROBE = r"""
+import resource, sys, time, tracemalloc
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from bench_planners import warehouse_at
+from egomod.mod import MapOfDynamics
+from flowplan import Costmap
+occ, unk, g = warehouse_at(2, half=True)
+rows, cols = occ.shape
+yy, xx = np.mgrid[0:rows, 0:cols]
+flow = np.where((yy // 200) % 2 == 0, 5.0, 0.0) * (~occ)
+ang = np.where((xx // 300) % 2 == 0, 0.0, np.pi)
+valid = flow > 0
+direction = np.stack([np.cos(ang), np.sin(ang)], -1) * valid[..., None]
+entropy = np.where(valid, 0.2, 0.0)
+del yy, xx, ang
+mod = MapOfDynamics.from_maps(grid=g, flow=flow, direction=direction, entropy=entropy,
+                              valid=valid, bins=8)
+del flow, direction, entropy, valid
+Costmap.from_occupancy(np.zeros((8, 8), bool), mod=None).edge_costs  # warm imports/kernels
+tracemalloc.start()
+t0 = time.perf_counter()
+cm = Costmap.build(occ, g, unknown=unk, inflation_radius=0.3, mod=mod)
+t1 = time.perf_counter()
+cm.edge_costs
+t2 = time.perf_counter()
+_, tm_peak = tracemalloc.get_traced_memory()
+tracemalloc.stop()
+# VmHWM: this process's own peak (ru_maxrss would carry the parent's over the fork)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+with open("/proc/self/status") as fh:
+    for line in fh:
+        if line.startswith("VmHWM:"):
+            peak = int(line.split()[1]) / 1024
+print(rows * cols, f"{t1 - t0:.2f}", f"{t2 - t1:.2f}", f"{tm_peak / 2**20:.0f}", f"{peak:.0f}")
+"""
+
+
+def bench_build():
+    out = subprocess.run([sys.executable, "-c", BUILD_PROBE, str(Path(__file__).parent)],
+                         capture_output=True, text=True, check=True, cwd=REPO).stdout.split()
+    n, t_build, t_ec, tm_peak, rss = out[-5:]
+    head = ("map", "cells", "build [s]", "edge costs [s]", "total [s]",
+            "build peak (tracemalloc) [MB]", "process peak RSS [MB]")
+    rows = [("warehouse 2×, lower half, 0.015 m, synthetic MoD on its grid (derived maps), "
+             "inflation 0.3 m, flow_inflation 0.3 m (20 cells)", n, t_build, t_ec,
+             f"{float(t_build) + float(t_ec):.2f}", tm_peak, rss)]
+    return ("flow costmap build at scale (a subprocess; the process peak includes the "
+            "interpreter and the MoD)", markdown_table(head, rows))
+
+
+def bench_cold_start(runs: int = 3):
+    cmd = [str(Path(sys.executable).parent / "flowplan"), "plan", "--start", "A", "--goal", "B"]
+    if not Path(cmd[0]).exists():
+        cmd = [sys.executable, "-m", "flowplan.cli", "plan", "--start", "A", "--goal", "B"]
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as tmp:
+        env_cold = {**env, "NUMBA_CACHE_DIR": tmp}
+        t_compile, _ = _timed(lambda: subprocess.run(cmd, env=env_cold, check=True,
+                                                     capture_output=True, cwd=REPO))
+    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=REPO)  # fill the cache
+    warm = [_timed(lambda: subprocess.run(cmd, env=env, check=True, capture_output=True,
+                                          cwd=REPO))[0] for _ in range(runs)]
+    head = ("what", "wall [s]")
+    rows = [(f"`flowplan plan --start A --goal B` (office), numba cache warm, median of {runs}",
+             f"{statistics.median(warm):.2f}"),
+            ("the same with an empty NUMBA_CACHE_DIR (kernels compiled)", f"{t_compile:.2f}")]
+    return "cold start of the CLI (fresh processes)", markdown_table(head, rows)
 
 
 def bench_ompl(cm: Costmap, budget: float, seed: int):
@@ -217,31 +306,66 @@ def bench_ompl(cm: Costmap, budget: float, seed: int):
                 rows.append((f"{a} → {b}", planner, "—", f"{opt.cost:.2f}", "—", "—",
                              type(exc).__name__))
                 continue
-            rel = res.cost / opt.cost - 1.0
+            rel = res.cost / opt.cost
             rows.append((f"{a} → {b}", planner, f"{res.cost:.2f}", f"{opt.cost:.2f}",
-                         f"{100 * rel:+.1f} %", f"{res.planning_time_s:.2f}",
+                         f"{rel:.3f}×", f"{res.planning_time_s:.2f}",
                          f"{res.info['cost_evaluations']} cost evals"))
-    head = ("route", "planner", "cost", "A* optimum", "vs A*", "time [s]", "note")
+    head = ("route", "planner", "cost", "A* optimum", "cost / A*", "time [s]", "note")
     return (f"OMPL planners on the hospital, {budget:g} s budget, seed {seed} (one run each)",
             markdown_table(head, rows))
 
 
+def hospital_costmap():
+    site = maps_dir() / "hospital"
+    for name in ("mod.npz", "mod_mean.npz"):
+        if (site / name).is_file():
+            return Costmap.from_map(site, mod=site / name), f"maps/hospital/{name}"
+    base = Costmap.from_map(site)
+    return Costmap.from_map(site, mod=synthetic_mod(base.grid)), "synthetic circulation"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--repeat", type=int, default=7, help="timing repeats (median)")
+    p.add_argument("--pairs", type=int, default=20, help="random pairs per map")
+    p.add_argument("--repeat", type=int, default=5, help="interleaved repeats per pair")
+    p.add_argument("--warehouse-pairs", type=int, default=20,
+                   help="random pairs on the warehouse (networkx there takes seconds each)")
     p.add_argument("--ompl-budget", type=float, default=2.0, help="OMPL time budget [s]")
-    p.add_argument("--seed", type=int, default=1, help="OMPL seed")
+    p.add_argument("--seed", type=int, default=1, help="pair and OMPL seed")
     p.add_argument("--no-ompl", action="store_true", help="skip the OMPL part")
+    p.add_argument("--no-append", action="store_true", help="print only (no RESULTS.md)")
+    p.add_argument("--no-scale", action="store_true",
+                   help="skip the scaling, build-at-scale and cold-start parts")
     args = p.parse_args()
-    sections = []
-    title, table, cm = bench_hospital(args.repeat)
-    sections.append((title, table))
-    sections.append(bench_warehouse(args.repeat))
+    early = [] if args.no_scale else [bench_build(), bench_cold_start()]
+    office = maps_dir() / "office"
+    hosp, hosp_mod = hospital_costmap()
+    rows = [
+        bench_queries("office, no MoD", Costmap.from_map(office), args.pairs, args.repeat,
+                      args.seed),
+        bench_queries("office, maps/office/mod.npz",
+                      Costmap.from_map(office, mod=office / "mod.npz"), args.pairs,
+                      args.repeat, args.seed),
+        bench_queries(f"hospital, {hosp_mod}", hosp, args.pairs, args.repeat, args.seed),
+        bench_queries("nav2 warehouse, no MoD", Costmap.from_map(WAREHOUSE),
+                      args.warehouse_pairs, max(1, args.repeat // 2), args.seed),
+    ]
+    head = ("map", "cells", "pairs", "settled (median)", "A* [ms] (median)",
+            "networkx.astar_path / A*", "former scipy A* / A*", "whole-map dijkstra / A*",
+            "MCP_Geometric / A* (flow-free)", "max rel. cost diff")
+    sections = [(f"random pairs, interleaved, {args.repeat} repeats each (warehouse "
+                 f"{max(1, args.repeat // 2)}); ratios are per-pair medians, then the median "
+                 "(and min) over pairs", markdown_table(head, rows))]
+    if not args.no_scale:
+        sections.append(bench_scaling(args.repeat))
+        sections.extend(early)
     if not args.no_ompl:
-        sections.append(bench_ompl(cm, args.ompl_budget, args.seed))
-    body = "\n\n".join(f"**{t}**\n\n{tab}" for t, tab in sections)
+        sections.append(bench_ompl(hosp, args.ompl_budget, args.seed))
+    body = ("Machine shared with other jobs while measuring (2 cores); compare ratios within "
+            "a run.\n\n" + "\n\n".join(f"**{t}**\n\n{tab}" for t, tab in sections))
     print(body)
-    append_results("flowplan planners (bench_planners.py)", body)
+    if not args.no_append:
+            append_results("flowplan planners (bench_planners.py)", body)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@
 Sub-commands (one module does the work for each; this file only parses and reports)::
 
     egomod mod build --trajectories FILE --resolution 0.3 --out mod.npz [--plot mod.png]
+    egomod mod import --cliff FILE.xml [--intensity FILE.xml] --map MAP.yaml --resolution 1.0
+                      --out mod.npz [--resample]
     egomod mod info FILE.npz [--plot mod.png]
     egomod scenes generate --site hospital --count 200 --seed 0 --out scenes/hospital
     egomod simulate --site hospital --out data/hospital [--scenes ...] [--seed S] [--workers N]
@@ -79,6 +81,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="margin around the data when the grid comes from the data (0.5 m)")
     b.add_argument("--out", required=True, type=Path, metavar="MOD.npz")
     b.add_argument("--plot", type=Path, metavar="PNG", help="also plot flow/direction/entropy")
+
+    im = msub.add_parser(
+        "import",
+        help="import a CLiFF-map XML (+ intensity XML) or a histogram CSV onto a nav2 map",
+        description="Import an external Map of Dynamics onto a grid aligned with a nav2 map "
+        "and save it as .npz (docs/mod.md, 'Importing real MoDs'). CLiFF locations are "
+        "sampled (nearest location); intensity and histogram grids must align with the MoD "
+        "grid unless --resample.",
+    )
+    src_im = im.add_mutually_exclusive_group(required=True)
+    src_im.add_argument("--cliff", type=Path, metavar="FILE.xml", help="a CLiFF-map XML file")
+    src_im.add_argument("--histograms", type=Path, metavar="FILE.csv",
+                        help="a histogram CSV (x, y, B bin values per row)")
+    im.add_argument("--intensity", type=Path, metavar="FILE.xml",
+                    help="an intensity XML map; multiplies each cell's histogram")
+    im.add_argument("--map", required=True, type=Path, metavar="MAP.yaml",
+                    help="the nav2 map the MoD is registered on")
+    im.add_argument("--resolution", required=True, type=_positive_float, metavar="M",
+                    help="MoD cell side in metres, a multiple or divisor of the map's cells")
+    im.add_argument("--bins", type=int, default=8,
+                    help="direction bins B of a CLiFF import (default 8; a CSV has its own)")
+    im.add_argument("--resample", action="store_true",
+                    help="area-resample an intensity or histogram grid that does not align")
+    im.add_argument("--out", required=True, type=Path, metavar="MOD.npz")
+    im.add_argument("--plot", type=Path, metavar="PNG")
 
     i = msub.add_parser("info", help="print the summary of a MoD file")
     i.add_argument("file", type=Path, metavar="MOD.npz")
@@ -404,6 +431,44 @@ def _cmd_mod_build(args) -> int:
     return 0
 
 
+def _cmd_mod_import(args) -> int:
+    from egomod.formats import (
+        cliff_to_mod,
+        histograms_to_mod,
+        mod_grid_for_map,
+        read_cliff,
+        read_histogram_csv,
+        read_intensity,
+    )
+    from egomod.maps import OccupancyMap
+    from egomod.mod import _check_bins
+
+    _check_bins(args.bins)
+    occ = OccupancyMap.load(args.map)
+    grid = mod_grid_for_map(occ.grid, args.resolution)
+    intensity = read_intensity(args.intensity) if args.intensity is not None else None
+    if args.cliff is not None:
+        cmap = read_cliff(args.cliff)
+        mod = cliff_to_mod(cmap, grid, bins=args.bins, intensity=intensity,
+                           resample=args.resample, map_grid=occ.grid)
+        print(f"source      {args.cliff} ({cmap.n_locations} locations, "
+              f"{mod.mixture.n_components} components; sampled: nearest location)")
+    else:
+        table = read_histogram_csv(args.histograms)
+        mod = histograms_to_mod(table, grid, resample=args.resample, intensity=intensity)
+        print(f"source      {args.histograms} ({len(table.xy)} cells, {table.bins} bins)")
+    if intensity is not None:
+        print(f"intensity   {args.intensity} ({intensity.grid.rows} x {intensity.grid.cols} "
+              f"cells @ {intensity.grid.resolution:g} m)")
+    mod.metadata["map"] = str(args.map)
+    mod.save(args.out)
+    print(mod.summary())
+    print(f"wrote       {args.out}")
+    if args.plot is not None:
+        _plot(mod, args.plot, None, f"MoD imported from {(args.cliff or args.histograms).name}")
+    return 0
+
+
 def _cmd_mod_info(args) -> int:
     from egomod.mod import MapOfDynamics
 
@@ -503,6 +568,7 @@ def _cmd_scenes_generate(args) -> int:
 
 COMMANDS = {
     ("mod", "build"): _cmd_mod_build,
+    ("mod", "import"): _cmd_mod_import,
     ("mod", "info"): _cmd_mod_info,
     ("scenes", "generate"): _cmd_scenes_generate,
     ("simulate", None): _cmd_simulate,

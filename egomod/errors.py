@@ -33,6 +33,11 @@ class MapFormatError(EgoModError, ValueError):
     """An occupancy map (nav2 YAML + image), a places file or a site file is invalid."""
 
 
+class ImportFormatError(EgoModError, ValueError):
+    """An external MoD file (CLiFF-map XML, intensity XML, histogram CSV) is invalid, or does
+    not register with the map it is imported onto."""
+
+
 class ConfigError(EgoModError, ValueError):
     """A configuration file has an unknown key, a missing key or a bad value."""
 

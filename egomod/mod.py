@@ -282,6 +282,10 @@ class MapOfDynamics:
         JSON-able provenance. Standard keys: ``source`` (str), ``horizon_s`` (float or None),
         ``time_window`` ([t0, t1] in seconds or None), ``n_detections`` (kept),
         ``n_dropped_offgrid``, ``n_dropped_nonfinite``, ``n_dropped_static``.
+    mixture : egomod.mixture.Mixture or None
+        The motion mixture the histograms were computed from (an imported CLiFF-map,
+        :mod:`egomod.formats`), validated on construction and saved with the MoD; None
+        otherwise. :meth:`resample`, :meth:`masked` and ``+`` drop it.
 
     Raises
     ------
@@ -302,6 +306,7 @@ class MapOfDynamics:
     valid: np.ndarray
     histograms: np.ndarray | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+    mixture: Any = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, GridSpec):
@@ -336,6 +341,16 @@ class MapOfDynamics:
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "bins", bins)
         _check_physics(self)
+        if self.mixture is not None:
+            from egomod.mixture import Mixture
+
+            if not isinstance(self.mixture, Mixture):
+                raise InvalidArgumentError(
+                    f"MoD mixture must be an egomod.mixture.Mixture, got "
+                    f"{type(self.mixture).__name__}")
+            if self.mixture.shape != shape:
+                raise InvalidArgumentError(
+                    f"MoD mixture index has shape {self.mixture.shape}, not the grid's {shape}")
         object.__setattr__(self, "metadata", json.loads(json.dumps(dict(self.metadata))))
 
     # ------------------------------------------------------------------ constructors
@@ -668,6 +683,10 @@ class MapOfDynamics:
             lines.append(f"time window {t0:g} .. {t1:g} s ({t1 - t0:g} s)")
         nv = int(self.valid.sum())
         lines.append(f"valid cells {nv} of {g.size} ({100.0 * nv / g.size:.1f} %)")
+        if self.mixture is not None:
+            mx = self.mixture
+            lines.append(f"mixture     {mx.ids.size} locations, {mx.n_components} components, "
+                         f"{int((mx.cell_location >= 0).sum())} cells sampled")
         if nv:
             f = self.flow[self.valid]
             e = self.entropy[self.valid]
@@ -695,12 +714,15 @@ class MapOfDynamics:
             "grid": self.grid.to_dict(),
             "bins": self.bins,
             "has_histograms": self.histograms is not None,
+            "has_mixture": self.mixture is not None,
             "metadata": self.metadata,
             "git_sha": git_sha(),
         }
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         if self.histograms is not None:
             arrays["histograms"] = self.histograms
+        if self.mixture is not None:
+            arrays.update(self.mixture.to_arrays())
         with atomic_write(path) as fh:
             np.savez_compressed(fh, header=np.array(json.dumps(header)), **arrays)
         return path
@@ -746,6 +768,10 @@ class MapOfDynamics:
                         f"(this egomod reads version {FILE_VERSION})"
                     )
                 want = list(_ARRAYS) + (["histograms"] if header.get("has_histograms") else [])
+                if header.get("has_mixture"):
+                    from egomod.mixture import MIXTURE_ARRAYS
+
+                    want += [f"mixture_{n}" for n in MIXTURE_ARRAYS]
                 missing = [n for n in want if n not in z.files]
                 if missing:
                     raise ModFormatError(f"{path}: MoD file lacks array(s) {missing}")
@@ -756,6 +782,11 @@ class MapOfDynamics:
             raise not_a_mod(f"truncated or corrupt: {type(exc).__name__}: {exc}") from exc
         try:
             grid = GridSpec.from_dict(header["grid"])
+            mixture = None
+            if header.get("has_mixture"):
+                from egomod.mixture import Mixture
+
+                mixture = Mixture.from_arrays(arrays)
             return cls(
                 grid=grid,
                 bins=header["bins"],
@@ -765,6 +796,7 @@ class MapOfDynamics:
                 valid=arrays["valid"],
                 histograms=arrays.get("histograms"),
                 metadata=header.get("metadata", {}),
+                mixture=mixture,
             )
         except KeyError as exc:
             raise ModFormatError(f"{path}: MoD header lacks {exc}") from exc

@@ -8,6 +8,7 @@
     flowplan plan --start 4.5,6 --goal 7.5,1.35 --weights w_up=2 --json
     flowplan places --map office
     flowplan costmap --map office --out costmap.npz --plot costmap.png
+    flowplan drive --site office --scene office_dense --start A --goal B --mod-source ground-truth
 
 Bad input (an unknown place, a point off the map or in an obstacle, an unreachable goal, a
 bad MoD, an unknown or negative weight, a map that does not parse) gives one line
@@ -90,6 +91,10 @@ def _parser() -> argparse.ArgumentParser:
                             f"are lethal (default {DEFAULT_INFLATION_RADIUS:g} m)")
             sp.add_argument("--unknown-free", action="store_true",
                             help="treat unknown map cells as free (default: lethal)")
+            sp.add_argument("--plan-resolution", type=float, default=None, metavar="M",
+                            help="plan on cells of M metres, a whole multiple of the map's "
+                            "(a coarse cell is lethal if any of its map cells is; routes are "
+                            "checked against the map's own cells); default: the map's cells")
 
     sp = sub.add_parser("plan", help="plan a route (and optionally the way back)")
     map_args(sp)
@@ -100,6 +105,9 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--planner", default="astar", choices=PLANNERS)
     sp.add_argument("--both-directions", action="store_true",
                     help="also plan goal -> start and compare the two routes")
+    sp.add_argument("--raw-grid-path", action="store_true",
+                    help="A*: return the 8-connected grid path itself, not its line-of-sight "
+                    "shortcut (never dearer, on by default)")
     sp.add_argument("--json", action="store_true", help="print JSON instead of the table")
     sp.add_argument("--rerun", metavar="OUT.rrd", type=Path, help="write a rerun recording")
     sp.add_argument("--spawn", action="store_true", help="open a rerun viewer")
@@ -118,7 +126,35 @@ def _parser() -> argparse.ArgumentParser:
     map_args(sp)
     sp.add_argument("--out", type=Path, metavar="COSTMAP.npz", help="write the layers (.npz)")
     sp.add_argument("--plot", type=Path, metavar="COSTMAP.png", help="write a PNG of them")
+
+    sp = sub.add_parser("drive", help="drive one errand through a simulated crowd (closed loop)")
+    _drive_args(sp)
     return p
+
+
+def _drive_args(sp) -> None:
+    from flowplan.closedloop import DEFAULT_MAX_TIME_S, DEFAULT_REPLAN_S, MOD_SOURCES
+
+    sp.add_argument("--site", default=DEFAULT_SITE, help=f"site name or folder (default "
+                    f"{DEFAULT_SITE!r})")
+    sp.add_argument("--scene", required=True, help="a scene name of the site or a scene YAML")
+    sp.add_argument("--start", default="A", help="place name or x,y in metres (default A)")
+    sp.add_argument("--goal", default="B", help="place name or x,y in metres (default B)")
+    sp.add_argument("--mod-source", default="none", choices=MOD_SOURCES)
+    sp.add_argument("--seed", type=int, default=0, help="the crowd's seed (default 0)")
+    sp.add_argument("--planner", default="astar", choices=PLANNERS)
+    sp.add_argument("--replan", type=float, default=DEFAULT_REPLAN_S, metavar="S",
+                    help="egomod-replan: re-predict and replan every S seconds (default "
+                         f"{DEFAULT_REPLAN_S:g})")
+    sp.add_argument("--max-time", type=float, default=DEFAULT_MAX_TIME_S, metavar="S",
+                    help=f"time limit of the episode (default {DEFAULT_MAX_TIME_S:g} s)")
+    sp.add_argument("--mean-mod", type=Path, metavar="MOD.npz",
+                    help="mean: the Mean-MoD file (default <site>/mod_mean.npz)")
+    sp.add_argument("--checkpoint", type=Path, metavar="CK.pt",
+                    help=f"egomod*: the EgoMoD checkpoint (default <site>/{DEFAULT_CHECKPOINT})")
+    sp.add_argument("--json", action="store_true", help="print the episode as one JSON object")
+    sp.add_argument("--rerun", type=Path, metavar="OUT.rrd",
+                    help="write a rerun recording of the episode (timeline: simulation time)")
 
 
 # ---------------------------------------------------------------------- helpers
@@ -185,7 +221,8 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
         mod, ck = predict_from_clip(args.map, args.clip, args.checkpoint)
         cm = Costmap.from_map(args.map, mod=mod, weights=weights,
                               inflation_radius=args.inflation_radius,
-                              unknown_is_lethal=not args.unknown_free)
+                              unknown_is_lethal=not args.unknown_free,
+                              resolution=args.plan_resolution)
         _check_some_cell_free(cm)
         return cm, f"predicted from {_show(args.clip)} by {_show(ck)}", None
     if args.mod is not None and args.mod.lower() == "none":
@@ -202,7 +239,8 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
     # The path, not the loaded MoD: from_map then names the file when it does not fit the map.
     cm = Costmap.from_map(args.map, mod=mod_path, weights=weights,
                           inflation_radius=args.inflation_radius,
-                          unknown_is_lethal=not args.unknown_free)
+                          unknown_is_lethal=not args.unknown_free,
+                          resolution=args.plan_resolution)
     _check_some_cell_free(cm)
     return cm, (str(mod_path) if mod_path is not None else None), note
 
@@ -267,7 +305,8 @@ def _cmd_plan(args) -> int:
     labels = [f"{na}_to_{nb}", f"{nb}_to_{na}"]
     routes = []
     for (s, t), label in zip(pairs, labels, strict=False):
-        res = plan(cm, s, t, args.planner, snap_radius=snap, time_budget=budget, seed=seed)
+        res = plan(cm, s, t, args.planner, snap_radius=snap, time_budget=budget, seed=seed,
+                   any_angle=not args.raw_grid_path)
         routes.append(Route(label, res, route_metrics(cm, res.path_xy)))
     gc.collect()  # no OMPL object may outlive the planning (nanobind "leaked" lines)
     src = Path(cm.source) if cm.source else None
@@ -294,7 +333,9 @@ def _cmd_plan(args) -> int:
         print(json.dumps(doc, indent=2))
     else:
         flow = f"MoD {_show(mod_path)}" if mod_path else "no MoD"
-        print(f"map {_show(cm.source)}, {flow}, inflation {cm.inflation_radius:g} m")
+        radius = (cm.fine or cm).inflation_radius
+        at = (f", planned at {cm.grid.resolution:g} m cells" if cm.fine is not None else "")
+        print(f"map {_show(cm.source)}, {flow}, inflation {radius:g} m{at}")
         print(format_table(routes))
         for r in routes:
             for e in (r.result.start, r.result.goal):
@@ -341,6 +382,38 @@ def _cmd_costmap(args) -> int:
     return 0
 
 
+def _cmd_drive(args) -> int:
+    from flowplan.closedloop import Errand, check_options, run_episode
+
+    check_options(args.mod_source, args.planner, args.replan, args.max_time, args.seed)
+    from egomod.maps import Site
+
+    site = Site.load(args.site)
+    errand = Errand(_parse_point(args.start, "--start", site.places),
+                    _parse_point(args.goal, "--goal", site.places))
+    res = run_episode(site, args.scene, errand, args.mod_source, seed=args.seed,
+                      planner=args.planner, replan_s=args.replan, max_time_s=args.max_time,
+                      mean_mod=args.mean_mod, checkpoint=args.checkpoint)
+    gc.collect()
+    if args.rerun is not None:
+        from flowplan.closedloop_viz import save_episode_rrd
+
+        save_episode_rrd(args.rerun, site, res)
+    s = res.summary
+    if args.json:
+        print(json.dumps(s))
+    else:
+        ttg = f"{s['time_to_goal_s']:.1f} s" if s["success"] else "timeout"
+        print(f"{s['site']}/{s['scene']} {errand.label} mod={s['mod_source']} seed={s['seed']}: "
+              f"{ttg}, {s['path_length_m']:.1f} m, encounters <0.5 m {s['encounters_0_5m']} "
+              f"({s['encounter_time_0_5m_s']:.1f} s), <1.0 m {s['encounters_1_0m']}, against "
+              f"the flow {s['against_flow_m']:.1f} m, collisions {s['collisions']}, "
+              f"replans {s['replans']}")
+        if args.rerun is not None:
+            print(f"wrote {args.rerun}")
+    return 0
+
+
 def save_costmap(path: str | Path, cm: Costmap, *, mod_path: str | None = None) -> Path:
     """Write the costmap's layers to one ``.npz`` (atomically) with a JSON header.
 
@@ -376,7 +449,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     try:
         args = parser.parse_args(argv)
-        command = {"plan": _cmd_plan, "places": _cmd_places, "costmap": _cmd_costmap}
+        command = {"plan": _cmd_plan, "places": _cmd_places, "costmap": _cmd_costmap,
+                   "drive": _cmd_drive}
         return command[args.command](args)
     except SystemExit as exc:  # --help
         return int(exc.code or 0)

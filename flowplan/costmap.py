@@ -18,18 +18,27 @@ confidence, ``d`` = dominant direction)::
 
     m(c, α) = 1 + w_flow·f̂ + w_up·f̂·κ·(1 − cos(α − d))/2 + w_ent·f̂·(1 − κ)        (dominant)
     m(c, α) = 1 + w_flow·f̂ + w_up·f̂·Σ_b p_b (1 − cos(α − θ_b))/2 + w_ent·f̂·(1 − κ)  (histogram)
+    m(c, α) = 1 + w_flow·f̂ + w_up·f̂·(1 − v·(cos α, sin α))/2 + w_ent·f̂·(1 − κ)       (mixture)
 
 * ``f̂ = min(1, flow / F)`` on valid cells (0 elsewhere), where ``F`` is the
   ``flow_percentile``-th percentile of the flow over the MoD's valid cells (default the 95th:
   robust to a few crowded cells; :attr:`Costmap.flow_scale` holds the ``F`` used);
-* ``κ = clip((kappa_zero − e/log B) / (kappa_zero − kappa_full), 0, 1)``: 1 where the
-  entropy ``e`` is at most ``kappa_full·log B`` (default ⅙), 0 from ``kappa_zero·log B`` on
-  (default ⅓, the ECR threshold), linear in between; 0 on unobserved cells;
+* ``κ`` (:func:`direction_confidence`, ``CostWeights.confidence``, default ``"auto"``): the
+  larger of the entropy ramp ``clip((kappa_zero − e/log B) / (kappa_zero − kappa_full), 0, 1)``
+  (1 where the entropy ``e`` is at most ``kappa_full·log B``, default ⅙, 0 from
+  ``kappa_zero·log B`` on, default ⅓, the ECR threshold) and, for a MoD with histograms, the
+  ramp ``clip((R_d − resultant_zero) / (resultant_full − resultant_zero), 0, 1)`` on the mean
+  resultant along the dominant direction (:func:`resultant_length`; defaults 0.25, 0.75),
+  which sees the direction of smooth real maps whose entropy is high everywhere; 0 on
+  unobserved cells;
+* in the ``"mixture"`` variant ``v`` is the mean resultant heading vector of the MoD's motion
+  mixture (:meth:`egomod.mixture.Mixture.heading_resultant`): the term is the expectation of
+  ``(1 − cos(α − θ))/2`` under the mixture's heading distribution;
 * in the ``"histogram"`` variant ``p_b`` is the cell's normalised histogram and ``θ_b = b·2π/B``;
   the histogram's spread already expresses the (un)certainty, so ``κ`` does not multiply it
   (a uniform histogram costs ``w_up·f̂/2`` in every direction).
 
-Both variants are ``a0 + a_c·cos α + a_s·sin α`` per cell with ``a0 − |(a_c, a_s)| ≥ 1``, so
+All variants are ``a0 + a_c·cos α + a_s·sin α`` per cell with ``a0 − |(a_c, a_s)| ≥ 1``, so
 ``m ≥ 1`` for every heading: moves never cost less than their length and the octile
 heuristic stays admissible and consistent. :attr:`Costmap.field` stores ``(a0, a_c, a_s)``;
 the same coefficients give the 8 grid moves (:attr:`Costmap.multipliers`) and any heading of a
@@ -54,6 +63,7 @@ move, both orthogonal neighbours it passes are free too (no corner cutting).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Mapping
@@ -120,10 +130,15 @@ job) while pushing costs toward overflow (``w_up = 1e308`` gave 7.8e306)."""
 
 MAX_FLOW_INFLATION = 5.0
 """Upper bound [m] of ``flow_inflation``: ten body widths (people occupy about 0.5 m); the
-inflation scans every cell within the radius, ``π·(radius / resolution)²`` whole-map passes."""
+inflation costs ``2·radius / resolution + 1`` compiled whole-map passes (a sliding-window
+maximum per row offset of the disk)."""
 
-_UPSTREAM = ("dominant", "histogram")
+_UPSTREAM = ("dominant", "histogram", "mixture")
+_CONFIDENCE = ("auto", "entropy", "resultant")
 _SQRT2 = math.sqrt(2.0)
+_COS = np.cos(np.arange(8) * (np.pi / 4))
+_SIN = np.sin(np.arange(8) * (np.pi / 4))
+"""``cos α_k``, ``sin α_k`` of the 8 moves (the values of ``np.cos(MOVE_ANGLES)``)."""
 
 
 # ====================================================================== weights
@@ -144,8 +159,11 @@ class CostWeights:
         Penalty per unit of ``f̂·(1 − κ)``: crowded cells whose direction is uncertain.
         Default 0.5.
     upstream
-        ``"dominant"`` (default; works with every MoD, including predicted ones) or
-        ``"histogram"`` (the full-histogram upstream term; needs a MoD with histograms).
+        ``"dominant"`` (default; works with every MoD, including predicted ones),
+        ``"histogram"`` (the full-histogram upstream term; needs a MoD with histograms) or
+        ``"mixture"`` (the upstream term's expectation under the MoD's motion mixture, an
+        imported CLiFF-map's; needs :attr:`~egomod.mod.MapOfDynamics.mixture` on the
+        costmap's grid).
     flow_percentile
         ``f̂ = min(1, flow / P)`` with ``P`` this percentile (in ``(0, 100]``) of the flow over
         the MoD's valid cells. Default 95.
@@ -160,6 +178,19 @@ class CostWeights:
         about half a metre, and a robot does not squeeze past a stream one cell away; without
         it a one-cell lane through a four-cell door can be side-stepped. Default 0.3 m (the
         4-neighbours at 0.3 m cells); 0 disables it; at most :data:`MAX_FLOW_INFLATION` (5 m).
+    confidence
+        Where ``κ`` comes from: ``"entropy"`` (the ramp above), ``"resultant"`` (a ramp on
+        the cell's mean resultant along its dominant direction, ``R_d``, below) or ``"auto"``
+        (default): the larger of the two where the MoD has histograms, the entropy ramp
+        otherwise (a prediction). Smooth real maps (CLiFF-maps) have high entropy everywhere
+        yet a clear mean direction, which only ``R_d`` sees.
+    resultant_zero, resultant_full
+        The ramp on ``R_d = max(0, d·Σ_b p_b (cos θ_b, sin θ_b))`` (:func:`resultant_length`):
+        ``κ = 0`` at or below
+        ``resultant_zero`` (default 0.25: a 62.5/37.5 split into opposite directions), 1 at
+        or above ``resultant_full`` (default 0.75: one wrapped normal heading of σ ≈ 0.72 rad,
+        41°, binned into 8 bins);
+        ``0 <= resultant_zero < resultant_full <= 1``.
 
     Raises
     ------
@@ -177,10 +208,13 @@ class CostWeights:
     kappa_full: float = 1.0 / 6.0
     kappa_zero: float = 1.0 / 3.0
     flow_inflation: float = 0.3
+    confidence: str = "auto"
+    resultant_zero: float = 0.25
+    resultant_full: float = 0.75
 
     def __post_init__(self) -> None:
         for name in ("w_flow", "w_up", "w_ent", "flow_percentile", "kappa_full", "kappa_zero",
-                     "flow_inflation"):
+                     "flow_inflation", "resultant_zero", "resultant_full"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
                 raise WeightsError(f"cost weight {name} must be a number, got {v!r}")
@@ -203,6 +237,16 @@ class CostWeights:
         if self.upstream not in _UPSTREAM:
             raise WeightsError(
                 f"cost weight upstream must be one of {list(_UPSTREAM)}, got {self.upstream!r}"
+            )
+        if self.confidence not in _CONFIDENCE:
+            raise WeightsError(
+                f"cost weight confidence must be one of {list(_CONFIDENCE)}, got "
+                f"{self.confidence!r}"
+            )
+        if not 0.0 <= self.resultant_zero < self.resultant_full <= 1.0:
+            raise WeightsError(
+                "cost weights need 0 <= resultant_zero < resultant_full <= 1, got "
+                f"resultant_zero={self.resultant_zero!r}, resultant_full={self.resultant_full!r}"
             )
         if not 0.0 < self.flow_percentile <= 100.0:
             raise WeightsError(
@@ -236,7 +280,7 @@ class CostWeights:
                 raise WeightsError(
                     f"unknown cost weight {key!r}; known keys: {', '.join(known)}"
                 )
-            if key != "upstream" and isinstance(v, str):
+            if key not in ("upstream", "confidence") and isinstance(v, str):
                 try:
                     v = float(v)
                 except ValueError:
@@ -289,6 +333,41 @@ def confidence(mod: MapOfDynamics, kappa_full: float, kappa_zero: float) -> np.n
     return np.where(mod.valid, kappa, 0.0)
 
 
+def resultant_length(mod: MapOfDynamics) -> np.ndarray | None:
+    """``R_d`` (rows, cols) in ``[0, 1]``: the histogram's mean resultant along ``d``.
+
+    ``R_d = max(0, v·d)`` with ``v = Σ_b p_b (cos θ_b, sin θ_b)`` the mean resultant vector of
+    the normalised histogram (``|v|`` is its mean resultant length) and ``d`` the dominant
+    direction: how much of the mean motion goes the way the upstream term assumes. For a
+    unimodal cell ``v ∥ d`` and ``R_d = |v|``; a 50/50 split 90° apart gives 0.5, opposite
+    flows ``|p_1 − p_2|``. 0 on unobserved cells; None for a MoD without histograms.
+    """
+    if mod.histograms is None:
+        return None
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = mod.histograms / np.where(mod.valid, mod.flow, 1.0)[..., None]
+    theta = bin_centers(mod.bins)
+    r = (p @ np.cos(theta)) * mod.direction[..., 0] + (p @ np.sin(theta)) * mod.direction[..., 1]
+    return np.where(mod.valid, np.clip(r, 0.0, 1.0), 0.0)
+
+
+def direction_confidence(mod: MapOfDynamics, w: CostWeights) -> np.ndarray:
+    """``κ`` (rows, cols) in ``[0, 1]`` as ``w.confidence`` chooses (see :class:`CostWeights`)."""
+    kappa = confidence(mod, w.kappa_full, w.kappa_zero)
+    if w.confidence == "entropy":
+        return kappa
+    r = resultant_length(mod)
+    if r is None:
+        if w.confidence == "resultant":
+            raise ModMismatchError(
+                "cost weight confidence='resultant' needs a MoD with histograms; this MoD has "
+                "only its derived maps (use confidence='entropy' or 'auto')")
+        return kappa
+    k_r = np.clip((r - w.resultant_zero) / (w.resultant_full - w.resultant_zero), 0.0, 1.0)
+    k_r = np.where(mod.valid, k_r, 0.0)
+    return k_r if w.confidence == "resultant" else np.maximum(kappa, k_r)
+
+
 def _field(mod: MapOfDynamics | None, shape, w: CostWeights):
     """``(field (rows, cols, 3), f̂, κ, F)`` with ``m(α) = a0 + a_c cos α + a_s sin α``."""
     if mod is None:
@@ -297,11 +376,24 @@ def _field(mod: MapOfDynamics | None, shape, w: CostWeights):
         fld[..., 0] = 1.0
         return fld, z, z.copy(), 0.0
     fhat, scale = flow_normalisation(mod, w.flow_percentile)
-    kappa = confidence(mod, w.kappa_full, w.kappa_zero)
+    kappa = direction_confidence(mod, w)
     a0 = 1.0 + w.w_flow * fhat + w.w_ent * fhat * (1.0 - kappa)
     if w.upstream == "dominant":
         amp = 0.5 * w.w_up * fhat * kappa
         vx, vy = mod.direction[..., 0], mod.direction[..., 1]
+    elif w.upstream == "mixture":
+        if mod.mixture is None:
+            raise ModMismatchError(
+                "cost weight upstream='mixture' needs a MoD that carries its motion mixture "
+                "(an imported CLiFF-map, `egomod mod import --cliff`) on the costmap's grid; "
+                "a resampled MoD drops it (plan at the MoD's resolution, --plan-resolution)"
+            )
+        # E[(1 - cos(α - θ))/2] under the mixture's heading = (1 - v·(cos α, sin α))/2 with v
+        # the heading's mean resultant vector (Σ P e^{-σ²/2}(cos μ, sin μ) / Σ P), |v| <= 1.
+        v = mod.mixture.heading_resultant()
+        vx = np.where(mod.valid, v[..., 0], 0.0)
+        vy = np.where(mod.valid, v[..., 1], 0.0)
+        amp = 0.5 * w.w_up * fhat
     else:
         if mod.histograms is None:
             raise ModMismatchError(
@@ -325,55 +417,68 @@ def _field(mod: MapOfDynamics | None, shape, w: CostWeights):
     return fld, fhat, kappa, scale
 
 
-def _check_multipliers(mult: np.ndarray, w: CostWeights) -> None:
+def _move_multiplier(fld: np.ndarray, k: int) -> np.ndarray:
+    """``m(c, α_k) = max(1, a0 + a_c cos α_k + a_s sin α_k)`` (rows, cols) float64 of move ``k``.
+
+    One move at a time, so no ``(rows, cols, 8)`` temporary is made; the arithmetic is the
+    same, in the same order, as for the whole array (bit-identical values).
+    """
+    m = fld[..., 1] * _COS[k]
+    np.add(fld[..., 0], m, out=m)
+    m += fld[..., 2] * _SIN[k]
+    # a0 - |(a_c, a_s)| >= 1 holds exactly; the clip only removes rounding below 1.
+    np.maximum(m, 1.0, out=m)
+    return m
+
+
+def _check_multipliers(fld: np.ndarray, w: CostWeights) -> None:
     """Refuse a flow layer outside ``[1, 1 + w_flow + w_up + w_ent]`` (or not finite).
 
     A validated MoD (unit directions, ``f̂, κ`` in ``[0, 1]``) and validated weights cannot
     leave that range; this is the last guard before a planner sums the costs, so that a MoD
-    that bypassed validation gives an error and never an ``inf`` or 1e306 route.
+    that bypassed validation gives an error and never an ``inf`` or 1e306 route. Checked move
+    by move on the field (no ``(rows, cols, 8)`` array).
     """
     top = (1.0 + w.w_flow + w.w_up + w.w_ent) * (1.0 + 1e-9)
-    bad = ~np.isfinite(mult) | (mult > top)
-    if np.any(bad):
-        i, j, k = np.unravel_index(int(np.argmax(bad)), bad.shape)
-        raise InvalidArgumentError(
-            f"flow multiplier of cell ({i}, {j}) move {MOVE_NAMES[k]} is {mult[i, j, k]:.4g}, "
-            f"outside [1, 1 + w_flow + w_up + w_ent = {top:.6g}]: the MoD's flow or "
-            "direction is out of range"
-        )
+    for k in range(8):
+        mult = _move_multiplier(fld, k)
+        bad = ~np.isfinite(mult) | (mult > top)
+        if np.any(bad):
+            i, j = np.unravel_index(int(np.argmax(bad)), bad.shape)
+            raise InvalidArgumentError(
+                f"flow multiplier of cell ({i}, {j}) move {MOVE_NAMES[k]} is "
+                f"{mult[i, j]:.4g}, outside [1, 1 + w_flow + w_up + w_ent = {top:.6g}]: the "
+                "MoD's flow or direction is out of range"
+            )
 
 
 def _inflate_field(fld: np.ndarray, radius_cells: float) -> np.ndarray:
     """Each cell takes the coefficients of the strongest cell within ``radius_cells``.
 
     Strength is ``max_α m − 1 = a0 − 1 + |(a_c, a_s)|``; a neighbour replaces a cell only if
-    strictly stronger (so ties keep the cell's own field, and the scan order does not
-    matter). Copying whole coefficient triples keeps ``m ≥ 1`` and the cosine form.
+    strictly stronger (ties keep the cell's own field; among equally strong neighbours the
+    first in ``(di, dj)`` order wins). Copying whole coefficient triples keeps ``m ≥ 1`` and
+    the cosine form. Compiled (:func:`flowplan._kernels.inflate_disk`): a sliding-window
+    maximum per row offset, ``O(cells · (2·radius + 1))`` whatever the radius in cells.
     """
     n = int(math.floor(radius_cells + 1e-9))
     if n < 1:
         return fld
-    rows, cols = fld.shape[:2]
+    from flowplan._kernels import inflate_disk
+
     strength = fld[..., 0] - 1.0 + np.hypot(fld[..., 1], fld[..., 2])
-    pad_s = np.full((rows + 2 * n, cols + 2 * n), -1.0)
-    pad_s[n:n + rows, n:n + cols] = strength
-    pad_f = np.zeros((rows + 2 * n, cols + 2 * n, 3))
-    pad_f[n:n + rows, n:n + cols] = fld
-    best_s = strength.copy()
-    best_f = fld.copy()
-    for di in range(-n, n + 1):
-        for dj in range(-n, n + 1):
-            if (di or dj) and di * di + dj * dj <= radius_cells * radius_cells + 1e-9:
-                s = pad_s[n + di:n + di + rows, n + dj:n + dj + cols]
-                better = s > best_s
-                best_s = np.where(better, s, best_s)
-                best_f = np.where(better[..., None],
-                                  pad_f[n + di:n + di + rows, n + dj:n + dj + cols], best_f)
-    return best_f
+    src = inflate_disk(np.ascontiguousarray(strength), radius_cells * radius_cells + 1e-9, n)
+    del strength
+    return fld.reshape(-1, 3)[src.reshape(-1)].reshape(fld.shape)
 
 
 def _fit_mod(mod: MapOfDynamics, grid: GridSpec) -> MapOfDynamics:
-    """The MoD on ``grid``: as is, or area-resampled when it covers the same area."""
+    """The MoD on ``grid``: as is, or area-resampled when it covers the same area.
+
+    Resampling is exact only between aligned grids (cell sizes in an integer ratio, origins a
+    whole number of cells apart); a MoD whose cells are shifted against the map's (a half
+    cell passes the coverage check) is refused with the offset, rather than smeared.
+    """
     if not isinstance(mod, MapOfDynamics):
         raise ModMismatchError(f"mod must be a MapOfDynamics, got {type(mod).__name__}")
     if mod.grid == grid:
@@ -386,7 +491,50 @@ def _fit_mod(mod: MapOfDynamics, grid: GridSpec) -> MapOfDynamics:
             f"(shape {grid.shape} at {grid.resolution:g} m, origin {grid.origin}, bounds "
             f"{_fmt_bounds(grid)})"
         )
+    from egomod.formats.registration import alignment_offset
+
+    off = alignment_offset(mod.grid, grid)
+    if off is not None:
+        what = (f"is offset by ({off[0]:+.4g}, {off[1]:+.4g}) m from" if math.isfinite(off[0])
+                else f"has {mod.grid.resolution:g} m cells that do not divide evenly into")
+        raise ModMismatchError(
+            f"the MoD's grid (origin {mod.grid.origin}, {mod.grid.resolution:g} m cells) {what} "
+            f"the map's (origin {grid.origin}, {grid.resolution:g} m cells); resample it onto "
+            "the map's grid first (egomod mod import --resample, MapOfDynamics.resample)"
+        )
     return mod.resample(grid)
+
+
+def _coarsening_factor(map_resolution: float, resolution) -> int:
+    """The integer ``resolution / map_resolution`` (>= 1), or an error naming both."""
+    try:
+        r = float(resolution)
+    except (TypeError, ValueError):
+        raise InvalidArgumentError(
+            f"planning resolution must be a number of metres, got {resolution!r}") from None
+    if not (math.isfinite(r) and r > 0):
+        raise InvalidArgumentError(f"planning resolution must be finite and > 0 m, got {r:g}")
+    f = r / map_resolution
+    if round(f) < 1 or abs(f - round(f)) > 1e-6 * f:
+        raise InvalidArgumentError(
+            f"planning resolution {r:g} m must be a whole multiple (1, 2, 3, ...) of the map's "
+            f"{map_resolution:g} m cells (ratio {f:.4g})")
+    return int(round(f))
+
+
+def _coarsen_lethal(lethal: np.ndarray, grid: GridSpec, factor: int):
+    """``(blocked, coarse grid)``: a coarse cell is blocked if any of its fine cells is lethal.
+
+    The coarse grid shares the origin and covers the fine one (``⌈rows / factor⌉`` rows);
+    the part of a border cell past the map counts as lethal.
+    """
+    rows, cols = grid.shape
+    rc, cc = -(-rows // factor), -(-cols // factor)
+    pad = np.ones((rc * factor, cc * factor), bool)
+    pad[:rows, :cols] = lethal
+    blocked = pad.reshape(rc, factor, cc, factor).any(axis=(1, 3))
+    coarse = GridSpec(origin=grid.origin, resolution=grid.resolution * factor, shape=(rc, cc))
+    return blocked, coarse
 
 
 def _fmt_bounds(g: GridSpec) -> str:
@@ -448,11 +596,16 @@ class Costmap:
     field : ndarray of float64, (rows, cols, 3)
         ``(a0, a_c, a_s)``: ``m(c, α) = max(1, a0 + a_c cos α + a_s sin α)``.
     multipliers : ndarray of float64, (rows, cols, 8)
-        ``m(c, α_k)`` for the 8 moves, all ``>= 1``.
+        ``m(c, α_k)`` for the 8 moves, all ``>= 1``: derived from ``field`` on first use
+        (a cached property; building the costmap and planning on it never need it).
     places : dict[str, egomod.maps.Place]
         Named places (from the site's ``places.yaml``), possibly empty.
     source : str or None
         Where the map came from (a path), for messages.
+    fine : Costmap or None
+        Built at a planning resolution (:meth:`from_map` with ``resolution``): the costmap of
+        the map's own cells (occupancy and inflation, no flow layer), which
+        :func:`flowplan.plan` checks every route against; None otherwise.
     """
 
     grid: GridSpec
@@ -469,9 +622,9 @@ class Costmap:
     kappa: np.ndarray
     flow_scale: float
     field: np.ndarray
-    multipliers: np.ndarray
     places: dict
     source: str | None
+    fine: Costmap | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -516,17 +669,14 @@ class Costmap:
         inflated = np.zeros(grid.shape, bool)
         if radius > 0 and np.any(obstacles) and not np.all(obstacles):
             # Distance from each free cell centre to the nearest obstacle cell centre [m].
-            dist = ndimage.distance_transform_edt(~obstacles) * grid.resolution
+            dist = ndimage.distance_transform_edt(~obstacles)
+            dist *= grid.resolution  # in place: no second (rows, cols) float64
             inflated = (dist <= radius + 1e-9) & ~obstacles
         lethal = obstacles | inflated
         if mod is not None:
             mod = _fit_mod(mod, grid)
         fld, fhat, kappa, scale = _field(mod, grid.shape, weights)
-        mult = (fld[..., 0:1] + fld[..., 1:2] * np.cos(MOVE_ANGLES)
-                + fld[..., 2:3] * np.sin(MOVE_ANGLES))
-        # a0 - |(a_c, a_s)| >= 1 holds exactly; the clip only removes rounding below 1.
-        np.maximum(mult, 1.0, out=mult)
-        _check_multipliers(mult, weights)
+        _check_multipliers(fld, weights)
         if np.any(occ & unk):
             raise InvalidArgumentError(
                 f"{int((occ & unk).sum())} cell(s) are marked both occupied and unknown"
@@ -534,7 +684,7 @@ class Costmap:
         arrays = {
             "occupied": occ, "obstacles": obstacles, "inflated": inflated, "lethal": lethal,
             "unknown": unk,
-            "flow_norm": fhat, "kappa": kappa, "field": fld, "multipliers": mult,
+            "flow_norm": fhat, "kappa": kappa, "field": fld,
         }
         for a in arrays.values():
             a.setflags(write=False)
@@ -620,6 +770,7 @@ class Costmap:
         weights: CostWeights | None = None,
         inflation_radius: float = DEFAULT_INFLATION_RADIUS,
         unknown_is_lethal: bool = True,
+        resolution: float | None = None,
     ) -> Costmap:
         """The costmap of a site folder, a nav2 map YAML, or a shipped site's name.
 
@@ -639,6 +790,14 @@ class Costmap:
             As in :meth:`from_occupancy`.
         inflation_radius
             Robot radius [m], default :data:`DEFAULT_INFLATION_RADIUS` (0.3 m).
+        resolution
+            Plan on cells of this side [m], an integer multiple of the map's, instead of the
+            map's own (default). The coarsening is conservative: a coarse cell is lethal when
+            any of its map cells is lethal at the map's resolution (obstacle, unknown when
+            lethal, or within ``inflation_radius``), so the coarse costmap's ``occupied``
+            layer holds all of them and its own inflation is 0; cells past the map's edge are
+            lethal. :attr:`fine` keeps the map-resolution costmap, and :func:`flowplan.plan`
+            checks each route against it. The MoD is fitted to the coarse grid.
 
         Raises
         ------
@@ -660,6 +819,19 @@ class Costmap:
         if mod is not None and not isinstance(mod, MapOfDynamics):
             mod_path, mod = mod, MapOfDynamics.load(mod)
         try:
+            if resolution is not None:
+                fine = cls.build(
+                    occ_map.occupied, occ_map.grid, unknown=occ_map.unknown,
+                    unknown_is_lethal=unknown_is_lethal, inflation_radius=inflation_radius,
+                    places=places, source=str(yaml_path),
+                )
+                factor = _coarsening_factor(occ_map.grid.resolution, resolution)
+                if factor > 1:
+                    blocked, grid = _coarsen_lethal(fine.lethal, occ_map.grid, factor)
+                    coarse = cls.build(blocked, grid, unknown_is_lethal=unknown_is_lethal,
+                                       mod=mod, weights=weights, places=places,
+                                       source=str(yaml_path))
+                    return dataclasses.replace(coarse, fine=fine)
             return cls.build(
                 occ_map.occupied, occ_map.grid, unknown=occ_map.unknown,
                 unknown_is_lethal=unknown_is_lethal, inflation_radius=inflation_radius,
@@ -682,26 +854,51 @@ class Costmap:
         return self.mod is not None and bool(np.any(self.mod.valid))
 
     def with_weights(self, weights: CostWeights) -> Costmap:
-        """The same map and MoD with other flow weights."""
-        return Costmap.build(
-            self.occupied, self.grid, unknown=self.unknown,
-            unknown_is_lethal=self.unknown_is_lethal, inflation_radius=self.inflation_radius,
-            mod=self.mod, weights=weights, places=self.places, source=self.source,
-        )
+        """The same map and MoD with other flow weights.
+
+        Only the flow layer is recomputed: the occupancy and inflation layers, the fitted
+        MoD and the connected components (none depends on the weights) are shared with this
+        costmap; edge costs, landmarks and the A* workspace follow on first use.
+        """
+        import dataclasses
+
+        if not isinstance(weights, CostWeights):
+            raise InvalidArgumentError(
+                f"weights must be a CostWeights, got {type(weights).__name__}"
+            )
+        fld, fhat, kappa, scale = _field(self.mod, self.shape, weights)
+        _check_multipliers(fld, weights)
+        for a in (fld, fhat, kappa):
+            a.setflags(write=False)
+        new = dataclasses.replace(self, weights=weights, flow_norm=fhat, kappa=kappa, field=fld,
+                                  flow_scale=float(scale), places=dict(self.places))
+        if "components" in self.__dict__:  # a cached_property already computed
+            new.__dict__["components"] = self.components
+        return new
+
+    @cached_property
+    def multipliers(self) -> np.ndarray:
+        """``(rows, cols, 8)`` float64 ``m(c, α_k) >= 1`` of the 8 moves (see the class doc)."""
+        out = np.empty((*self.shape, 8))
+        for k in range(8):
+            out[..., k] = _move_multiplier(self.field, k)
+        out.setflags(write=False)
+        return out
 
     @cached_property
     def edge_costs(self) -> np.ndarray:
         """``(rows, cols, 8)`` float64: ``cost(u, k)`` [m], ``inf`` where move ``k`` is absent.
 
         See the module docstring for the formula, the move order and the corner rule.
+        Computed move by move from :attr:`field` (``(rows, cols)`` temporaries only).
         """
         rows, cols = self.shape
         free = np.zeros((rows + 2, cols + 2), bool)  # a lethal border: no move leaves the grid
         free[1:-1, 1:-1] = ~self.lethal
-        mp = np.ones((rows + 2, cols + 2, 8))
-        mp[1:-1, 1:-1] = self.multipliers
         here = free[1:-1, 1:-1]
-        out = np.full((rows, cols, 8), np.inf)
+        flow = self.mod is not None
+        out = np.empty((rows, cols, 8))
+        mp = np.ones((rows + 2, cols + 2)) if flow else None
         r = self.grid.resolution
         for k in range(8):
             a, b = int(MOVE_DI[k]), int(MOVE_DJ[k])
@@ -709,8 +906,14 @@ class Costmap:
             if a and b:
                 ok &= free[1 + a:rows + 1 + a, 1:cols + 1] & free[1:rows + 1, 1 + b:cols + 1 + b]
             length = r * (_SQRT2 if a and b else 1.0)
-            cost = length * 0.5 * (self.multipliers[..., k]
-                                   + mp[1 + a:rows + 1 + a, 1 + b:cols + 1 + b, k])
+            if flow:
+                m = _move_multiplier(self.field, k)
+                mp[1:-1, 1:-1] = m
+                m += mp[1 + a:rows + 1 + a, 1 + b:cols + 1 + b]
+                m *= 0.5
+                cost = np.multiply(m, length, out=m)  # length · ((m_u + m_v) / 2)
+            else:
+                cost = np.full((rows, cols), length * 0.5 * (1.0 + 1.0))
             out[..., k] = np.where(ok, cost, np.inf)
         out.setflags(write=False)
         return out
@@ -761,6 +964,14 @@ class Costmap:
         indices = np.where(ok, v, u).astype(np.int32).ravel()
         indptr = np.arange(0, 8 * n + 1, 8, dtype=np.int32)
         return indptr, indices
+
+    @cached_property
+    def min_multiplier(self) -> float:
+        """The smallest multiplier over every cell and heading, ``min(a0 − |(a_c, a_s)|)``,
+        at least 1: every move costs at least its length times this (A*'s heuristic scale)."""
+        fld = self.field
+        m = float(np.min(fld[..., 0] - np.hypot(fld[..., 1], fld[..., 2])))
+        return max(1.0, m)
 
     @cached_property
     def components(self) -> np.ndarray:

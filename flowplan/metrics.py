@@ -7,8 +7,13 @@ All metrics walk the route exactly through the grid cells, the same walk as
 * ``cost``: :func:`~flowplan.costmap.path_cost` [m];
 * ``against_flow_m`` / ``against_flow_share``: length [m] / fraction of the length moved
   *against a confident flow*, i.e. inside cells with ``κ > 0.5`` and ``f̂ > 0.1`` while
-  heading more than 90° away from the cell's dominant direction (``cos(α − d) < 0``);
+  heading more than 90° away from the cell's dominant direction (``cos(α − d) < −1e-9``: a
+  perpendicular crossing is not against, whatever the rounding of ``cos``);
 * ``with_flow_m``: the same cells, heading within 90° of the flow;
+* ``against_flow_ungated_m`` / ``against_flow_ungated_share``: the same without the
+  confidence gate: every cell with ``f̂ > 0.1``, whatever ``κ`` (on smooth real maps, where
+  ``κ`` is low almost everywhere, the gated share can read 0 % while a route walks into the
+  crowd);
 * ``flow_crossed``: ``∫ f̂ ds`` [m], how much of the route runs through busy cells (a metre
   in a cell at the normalisation flow counts 1);
 * ``mean_multiplier``: ``cost / length_m``.
@@ -53,6 +58,8 @@ class RouteMetrics:
     with_flow_m: float
     flow_crossed: float
     mean_multiplier: float
+    against_flow_ungated_m: float = 0.0
+    against_flow_ungated_share: float = 0.0
 
     def to_dict(self) -> dict[str, float]:
         """The fields as a dict."""
@@ -80,7 +87,7 @@ def route_metrics(
         dy = cm.mod.direction[..., 1].ravel().tolist()
     else:
         dx = dy = [0.0] * (cm.grid.size)
-    length = cost = against = with_flow = crossed = 0.0
+    length = cost = against = with_flow = crossed = ungated = 0.0
     for (xa, ya), (xb, yb) in zip(pts[:-1], pts[1:], strict=True):
         cells, lens, ca, sa = _walk(fast, xa, ya, xb, yb)
         for c, ln in zip(cells, lens, strict=True):
@@ -92,11 +99,16 @@ def route_metrics(
             cost += ln * (m if m > 1.0 else 1.0)
             f = fhat[c]
             crossed += ln * f
-            if f > min_flow and kappa[c] > min_kappa:
-                if ca * dx[c] + sa * dy[c] < 0.0:
-                    against += ln
-                else:
-                    with_flow += ln
+            if f > min_flow:
+                # a hair below 0 is a perpendicular crossing (cos 3π/2 = -1.8e-16), not against
+                up = ca * dx[c] + sa * dy[c] < -1e-9
+                if up:
+                    ungated += ln
+                if kappa[c] > min_kappa:
+                    if up:
+                        against += ln
+                    else:
+                        with_flow += ln
     share = against / length if length > 0 else 0.0
     return RouteMetrics(
         length_m=length,
@@ -106,6 +118,8 @@ def route_metrics(
         with_flow_m=with_flow,
         flow_crossed=crossed,
         mean_multiplier=cost / length if length > 0 else 1.0,
+        against_flow_ungated_m=ungated,
+        against_flow_ungated_share=ungated / length if length > 0 else 0.0,
     )
 
 
@@ -138,7 +152,8 @@ class Comparison:
         return (self.forward, self.backward)
 
     def table(self) -> str:
-        """A short plain-text table: direction, planner, length, cost, against-flow, time."""
+        """A short plain-text table: direction, planner, length, cost, against-flow (gated and
+        ungated), time."""
         return format_table(list(self.routes))
 
     def to_dict(self) -> dict:
@@ -179,8 +194,13 @@ def endpoint_name(p, default: str) -> str:
 
 
 def format_table(routes: list[Route]) -> str:
-    """The plain-text table of :meth:`Comparison.table` for any list of routes."""
-    head = ("direction", "planner", "length [m]", "cost", "against flow", "time [ms]")
+    """The plain-text table of :meth:`Comparison.table` for any list of routes.
+
+    Columns: direction, planner, length [m], cost, against flow (the gated share), ungated
+    (the share against any flow with ``f̂ > 0.1``, whatever ``κ``), time [ms].
+    """
+    head = ("direction", "planner", "length [m]", "cost", "against flow", "ungated",
+            "time [ms]")
     rows = []
     for r in routes:
         res, m = r.result, r.metrics
@@ -190,6 +210,7 @@ def format_table(routes: list[Route]) -> str:
             f"{m.length_m:.2f}",
             f"{m.cost:.2f}",
             f"{100.0 * m.against_flow_share:.1f} %",
+            f"{100.0 * m.against_flow_ungated_share:.1f} %",
             f"{1e3 * res.planning_time_s:.1f}",
         ))
     widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(head)]
@@ -212,6 +233,7 @@ def compare(
     time_budget: float = DEFAULT_TIME_BUDGET,
     seed: int = 1,
     simplify: bool = True,
+    any_angle: bool = True,
 ) -> Comparison:
     """Plan ``a → b`` and ``b → a`` with ``planner`` and measure both routes.
 
@@ -222,7 +244,7 @@ def compare(
     routes = []
     for (s, t), label in (((a, b), f"{na}_to_{nb}"), ((b, a), f"{nb}_to_{na}")):
         res = plan(cm, s, t, planner, snap_radius=snap_radius, time_budget=time_budget,
-                   seed=seed, simplify=simplify)
+                   seed=seed, simplify=simplify, any_angle=any_angle)
         routes.append(Route(label, res, route_metrics(cm, res.path_xy)))
     return Comparison(forward=routes[0], backward=routes[1])
 

@@ -24,7 +24,7 @@ from flowplan.errors import (
     PlannerError,
     UnknownPlaceError,
 )
-from flowplan.planners.astar import astar_cells
+from flowplan.planners.astar import astar_cells, planner_for
 from flowplan.planners.ompl_backend import OMPL_PLANNERS, plan_ompl
 
 __all__ = [
@@ -86,17 +86,20 @@ class PlanResult:
     expanded : int
         A*: nodes settled; OMPL: motions (candidate edges) collision-checked.
     planning_time_s : float
-        Wall time of the search [s] (A*: heuristic, reduced costs and search; OMPL: solve and
+        Wall time of the search [s] (A*: the compiled search; OMPL: solve and
         simplification), excluding building the costmap and its cached tables (edge costs,
-        components, A*'s landmarks: built once per costmap, on first use).
+        components, A*'s landmarks and workspace: built once per costmap, on first use) and
+        loading A*'s compiled kernel (once per process).
     planner : str
         One of :data:`PLANNERS`.
     start, goal : Endpoint
     cells : ndarray of int64, (N, 2), or None
         A*'s cell sequence ``(i, j)``; None for OMPL.
     info : dict
-        Planner details (A*: ``graph_cost``, ``tries``; OMPL: ``time_budget_s``, ``seed``,
-        ``raw_cost``, ...).
+        Planner details (A*: ``graph_cost``, ``tries``, ``grid_length_m`` and ``grid_cost`` of
+        the grid path before the any-angle shortcut, ``any_angle``; OMPL: ``time_budget_s``,
+        ``seed``, ``raw_cost``, ...; ``fine_map_checked`` when the costmap was built at a
+        coarser planning resolution and the path was checked against the map's own cells).
     """
 
     path_xy: np.ndarray
@@ -291,6 +294,7 @@ def plan(
     seed: int = 1,
     simplify: bool = True,
     planner_range: float | None = None,
+    any_angle: bool = True,
 ) -> PlanResult:
     """Plan a route on ``cm`` from ``start`` to ``goal``.
 
@@ -316,6 +320,11 @@ def plan(
         Run OMPL's path simplifier (ignored by A*).
     planner_range
         RRT*'s maximum edge length [m] (default OMPL's).
+    any_angle
+        A*: return the line-of-sight shortcut of the grid path
+        (:func:`flowplan.anyangle.shortcut_path`: clear of lethal cells, never dearer);
+        ``False`` returns the grid path itself (``--raw-grid-path``). Either way ``info``
+        holds ``grid_length_m`` and ``grid_cost`` of the grid path. Ignored by OMPL.
 
     Returns
     -------
@@ -347,13 +356,21 @@ def plan(
     if planner == "astar":
         # Tables built once per costmap on first use are not part of this query's time.
         cm.landmarks  # noqa: B018
-        cm._slots  # noqa: B018
+        planner_for(cm)  # the reused workspace, and the compiled kernel loaded once
         t0 = time.perf_counter()
         res = astar_cells(cm, s.cell, t.cell)
         elapsed = time.perf_counter() - t0
         xs, ys = cm.grid.cell_to_world(res.cells[:, 0], res.cells[:, 1])
         path_xy = np.stack([xs, ys], axis=1)
-        info = {"graph_cost": res.cost, "tries": res.tries}
+        info = {"graph_cost": res.cost, "tries": res.tries,
+                "grid_length_m": path_length(path_xy), "grid_cost": path_cost(cm, path_xy),
+                "any_angle": bool(any_angle)}
+        if any_angle and len(path_xy) > 2:
+            from flowplan.anyangle import shortcut_path
+
+            t1 = time.perf_counter()
+            path_xy = shortcut_path(cm, path_xy)
+            info["shortcut_time_s"] = time.perf_counter() - t1
         cells, expanded = res.cells, res.expanded
     else:
         t0 = time.perf_counter()
@@ -366,6 +383,22 @@ def plan(
             )
         elapsed = time.perf_counter() - t0
         cells = None
+    fine = getattr(cm, "fine", None)
+    if fine is not None:  # planned at a coarser resolution: check against the map's own cells
+        from flowplan.costmap import path_is_free
+
+        ok = path_is_free(fine, path_xy)
+        if not ok and cells is not None and info.get("any_angle"):
+            xs, ys = cm.grid.cell_to_world(cells[:, 0], cells[:, 1])
+            path_xy = np.stack([xs, ys], axis=1)
+            ok = path_is_free(fine, path_xy)
+            info["any_angle"] = False
+        if not ok:
+            raise NoPathError(
+                f"the route planned at {cm.grid.resolution:g} m crosses a lethal cell of the "
+                f"{fine.grid.resolution:g} m map; plan at the map's resolution")
+        info["fine_map_checked"] = True
+    path_xy = np.asarray(path_xy, dtype=np.float64)
     path_xy.setflags(write=False)
     return PlanResult(
         path_xy=path_xy,

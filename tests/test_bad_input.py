@@ -67,6 +67,8 @@ def bad(tmp_path_factory) -> Path:
 
     small = GridSpec(origin=(-0.3, -0.3), resolution=0.3, shape=(10, 10))
     MapOfDynamics.from_detections([0.5], [0.5], [0.0], grid=small).save(d / "small_grid.npz")
+    shifted = GridSpec(origin=(-0.15, -0.3), resolution=0.3, shape=(32, 49))  # half a cell west
+    MapOfDynamics.from_detections([1.0], [1.0], [0.0], grid=shifted).save(d / "shifted_mod.npz")
     # maps
     _write_nav2(d, "res_neg.yaml", resolution="-0.3")
     _write_nav2(d, "res_text.yaml", resolution="abc")
@@ -98,6 +100,17 @@ def bad(tmp_path_factory) -> Path:
     (d / "cfg_unknown.yaml").write_text("bogus_key: 1\n")
     (d / "cfg_list.yaml").write_text("- 1\n- 2\n")
     (d / "video.mp4").write_text("not a video\n")
+    # external MoD files (egomod mod import): the shipped CLiFF example with one edit each
+    cliff = (REPO / "data" / "examples" / "cliff_small.xml").read_text()
+    first = "<P>0.75</P>"
+    (d / "cliff_bad.xml").write_text(cliff.replace("</locations>", ""))
+    (d / "cliff_negw.xml").write_text(cliff.replace(first, "<P>-0.75</P>", 1))
+    (d / "cliff_notpd.xml").write_text(cliff.replace("<e_22>0.04</e_22>", "<e_22>-0.04</e_22>", 1))
+    (d / "cliff_outside.xml").write_text(cliff.replace("<x_max>11.75</x_max>", "<x_max>40</x_max>")
+                                         .replace("<x>11.75</x>", "<x>30.0</x>", 1))
+    inten = (REPO / "data" / "examples" / "intensity_small.xml").read_text()
+    (d / "intensity_shift.xml").write_text(inten.replace("<x_min>0.0</x_min>", "<x_min>0.2</x_min>")
+                                           .replace("<x_max>12.0</x_max>", "<x_max>12.2</x_max>"))
     return d
 
 
@@ -289,6 +302,46 @@ CASES = [
                                        "3", "--out", "{out}/sc"], "'atlantis'"),
     ("scenes-count", "egomod", ["scenes", "generate", "--site", "office", "--count", "0",
                                 "--out", "{out}/sc"], "0"),
+    # flowplan drive (closed loop): refused before anything is simulated
+    ("drive-unknown-scene", "flowplan", ["drive", "--scene", "office_rush"], "'office_rush'"),
+    ("drive-unknown-place", "flowplan", ["drive", "--scene", "office_dense", "--goal", "Q9"],
+     "'Q9'"),
+    ("drive-goal-in-wall", "flowplan", ["drive", "--scene", "office_dense", "--goal=7,2.85"],
+     "(7, 2.85)"),
+    ("drive-mod-other-grid", "flowplan", ["drive", "--scene", "office_dense", "--mod-source",
+                                          "mean", "--mean-mod",
+                                          "{repo}/maps/hospital/mod_mean.npz"], "mod_mean.npz"),
+    ("drive-unknown-source", "flowplan", ["drive", "--scene", "office_dense", "--mod-source",
+                                          "oracle"], "'oracle'"),
+    ("drive-max-time", "flowplan", ["drive", "--scene", "office_dense", "--max-time", "0"],
+     "--max-time"),
+    ("drive-replan", "flowplan", ["drive", "--scene", "office_dense", "--replan", "nan"],
+     "--replan"),
+    # egomod mod import (external MoD files)
+    *[(f"import-{name}", "egomod", ["mod", "import", "--cliff", f"{{bad}}/cliff_{name}.xml",
+                                    "--map", "{repo}/data/examples/loop_map.yaml",
+                                    "--resolution", "0.5", "--out", "{out}/m.npz"], needle)
+      for name, needle in (("bad", "not well-formed XML"), ("negw", "weight P = -0.75 < 0"),
+                           ("notpd", "not positive definite"),
+                           ("outside", "at (30, 0.25) m is outside the map"))],
+    ("import-no-file", "egomod", ["mod", "import", "--cliff", "{bad}/none.xml", "--map",
+                                  "{repo}/data/examples/loop_map.yaml", "--resolution", "0.5",
+                                  "--out", "{out}/m.npz"], "no such CLiFF-map file"),
+    ("import-intensity-offset", "egomod",
+     ["mod", "import", "--cliff", "{repo}/data/examples/cliff_small.xml", "--intensity",
+      "{bad}/intensity_shift.xml", "--map", "{repo}/data/examples/loop_map.yaml",
+      "--resolution", "0.5", "--out", "{out}/m.npz"], "offset by (+0.2, +0) m"),
+    ("import-resolution", "egomod",
+     ["mod", "import", "--cliff", "{repo}/data/examples/cliff_small.xml", "--map",
+      "{repo}/data/examples/loop_map.yaml", "--resolution", "0.25", "--out", "{out}/m.npz"],
+     "0.25"),
+    ("plan-resolution", "flowplan", ["plan", "--plan-resolution", "0.45"], "0.45"),
+    ("plan-confidence", "flowplan", ["plan", "--weights", "confidence=sharp"], "'sharp'"),
+    ("plan-resultant-ramp", "flowplan", ["plan", "--weights", "resultant_zero=0.9"],
+     "resultant_zero=0.9"),
+    ("plan-mixture-without", "flowplan", ["plan", "--weights", "upstream=mixture"], "mixture"),
+    ("plan-mod-misaligned", "flowplan", ["plan", "--mod", "{bad}/shifted_mod.npz"],
+     "offset by"),
 ]
 
 

@@ -85,8 +85,10 @@ def test_plan_cost_is_the_integrated_cost_of_the_path():
         s, t = (cells[k] for k in rng.choice(len(cells), 2, replace=False))
         if not nx.has_path(G, s, t):
             continue
-        res = plan(cm, cm.center_of(s), cm.center_of(t))
+        res = plan(cm, cm.center_of(s), cm.center_of(t), any_angle=False)
         assert res.cost == pytest.approx(res.info["graph_cost"], rel=1e-9)
+        short = plan(cm, cm.center_of(s), cm.center_of(t))  # any-angle: never dearer
+        assert short.cost <= res.cost + 1e-12 and short.length_m <= res.length_m + 1e-12
         assert res.cost == pytest.approx(path_cost(cm, res.path_xy), rel=1e-12)
         assert res.cost == pytest.approx(nx.astar_path_length(G, s, t, weight="weight"),
                                          rel=1e-9)
@@ -213,3 +215,200 @@ def test_path_moves_are_grid_moves_between_centres():
     assert set(map(tuple, d.tolist())) <= set(zip(MOVE_DI.tolist(), MOVE_DJ.tolist(),
                                                   strict=True))
     assert not cm.lethal[res.cells[:, 0], res.cells[:, 1]].any()
+
+
+# ---------------------------------------------------------------- the compiled search
+def test_astar_equals_the_scipy_reference_and_networkx_on_random_queries():
+    from flowplan.planners.astar import scipy_astar_cells
+
+    rng = np.random.default_rng(21)
+    checked = 0
+    for _ in range(8):
+        cm = random_costmap(rng, int(rng.integers(10, 25)), int(rng.integers(10, 25)),
+                            p_occ=0.15)
+        cells = free_cells(cm)
+        G = cm.to_networkx()
+        for _ in range(8):
+            s, t = (cells[k] for k in rng.choice(len(cells), 2, replace=False))
+            if not nx.has_path(G, s, t):
+                continue
+            want = nx.astar_path_length(G, s, t, weight="weight")
+            for lm in (True, False):
+                ours = astar_cells(cm, s, t, landmarks=lm)
+                ref = scipy_astar_cells(cm, s, t, landmarks=lm)
+                assert abs(ours.cost - want) <= 1e-9 * max(1.0, want)
+                assert abs(ours.cost - ref.cost) <= 1e-9 * max(1.0, want)
+                assert ours.tries == 1
+            checked += 1
+    assert checked > 30
+
+
+def test_astar_stops_when_the_goal_is_popped():
+    cm = Costmap.from_occupancy(np.zeros((200, 200), bool), resolution=0.1)
+    res = astar_cells(cm, (100, 100), (100, 103))
+    assert res.cost == pytest.approx(0.3) and res.cells.tolist() == [[100, j] for j in
+                                                                         range(100, 104)]
+    assert res.expanded == 4  # the three cells before the goal and the goal: nothing else
+
+
+def test_ties_go_to_the_larger_g():
+    # An empty map: every cell of the parallelogram between start and goal has f = C*, and
+    # deeper nodes first settles just one of the many optimal paths.
+    cm = Costmap.from_occupancy(np.zeros((40, 40), bool), resolution=1.0)
+    res = astar_cells(cm, (2, 2), (22, 37), landmarks=False)
+    assert res.cost == pytest.approx(35 + 20 * (math.sqrt(2) - 1))
+    assert res.expanded == len(res.cells)
+
+
+def test_the_workspace_is_reused_across_many_queries_with_identical_results(monkeypatch):
+    import flowplan.planners.astar as astar
+
+    rng = np.random.default_rng(3)
+    cm = random_costmap(rng, 30, 30, p_occ=0.15)
+    cells = free_cells(cm)
+    comp = cm.components
+    pairs = []
+    while len(pairs) < 60:
+        s, t = (cells[k] for k in rng.choice(len(cells), 2, replace=False))
+        if comp[s] == comp[t]:
+            pairs.append((s, t))
+    shared = astar.planner_for(cm)
+    assert astar.planner_for(cm) is shared  # one workspace per costmap
+    first = [astar_cells(cm, s, t) for s, t in pairs]
+    again = [astar_cells(cm, s, t) for s, t in pairs[::-1]][::-1]
+    monkeypatch.setattr(astar, "_HEAP_START", 1)  # a fresh workspace whose heap must grow
+    for (s, t), a, b in zip(pairs, first, again, strict=True):
+        fresh = astar.GridAStar(cm).search(s, t)
+        assert a.cost == b.cost == fresh.cost
+        assert a.expanded == b.expanded == fresh.expanded
+        np.testing.assert_array_equal(a.cells, fresh.cells)
+        np.testing.assert_array_equal(b.cells, fresh.cells)
+    # the int32 generation stamps wrap around without a stale cell counting as touched
+    shared._gen[0] = 2**30 - 2
+    for (s, t), a in zip(pairs[:6], first[:6], strict=True):
+        b = astar_cells(cm, s, t)
+        assert b.cost == a.cost and b.expanded == a.expanded
+    assert shared._gen[0] < 10
+
+
+def test_the_kernel_reports_an_unreachable_goal_and_start_equals_goal():
+    import flowplan.planners.astar as astar
+
+    occ = np.zeros((5, 7), bool)
+    occ[:, 3] = True
+    cm = Costmap.from_occupancy(occ, resolution=1.0)
+    p = astar.planner_for(cm)
+    cost, expanded, path = p._run(0, 6, *p._no_lm)  # across the wall: the kernel itself
+    assert cost == math.inf and path.size == 0 and expanded == 15  # the west part, settled
+    with pytest.raises(NoPathError, match=r"cell \(0, 0\) to cell \(0, 6\)"):
+        astar_cells(cm, (0, 0), (0, 6))
+    res = astar_cells(cm, (2, 1), (2, 1))
+    assert res.cost == 0.0 and res.cells.tolist() == [[2, 1]]
+
+
+def test_min_multiplier_scales_the_heuristic_admissibly():
+    occ = np.zeros((6, 20), bool)
+    g = GridSpec(origin=(0.0, 0.0), resolution=0.5, shape=occ.shape)
+    hist = np.zeros((6, 20, 8))
+    hist[..., 4] = 5.0  # everyone walks west, everywhere: every cell has flow
+    mod = MapOfDynamics.from_histograms(hist, grid=g)
+    cm = Costmap.from_occupancy(occ, resolution=0.5, mod=mod)
+    assert cm.min_multiplier > 1.0
+    G = cm.to_networkx()
+    for s, t in [((0, 0), (5, 19)), ((5, 19), (0, 0)), ((3, 2), (3, 17))]:
+        want = nx.dijkstra_path_length(G, s, t, weight="weight")
+        assert astar_cells(cm, s, t, landmarks=False).cost == pytest.approx(want, rel=1e-12)
+    plain = Costmap.from_occupancy(occ, resolution=0.5)
+    assert plain.min_multiplier == 1.0
+
+
+# ---------------------------------------------------------------- costmap build at scale
+def _inflate_reference(fld, radius_cells):
+    """The former offset scan of the flow inflation (``O(cells · radius²)``)."""
+    n = int(math.floor(radius_cells + 1e-9))
+    rows, cols = fld.shape[:2]
+    strength = fld[..., 0] - 1.0 + np.hypot(fld[..., 1], fld[..., 2])
+    pad_s = np.full((rows + 2 * n, cols + 2 * n), -1.0)
+    pad_s[n:n + rows, n:n + cols] = strength
+    pad_f = np.zeros((rows + 2 * n, cols + 2 * n, 3))
+    pad_f[n:n + rows, n:n + cols] = fld
+    best_s, best_f = strength.copy(), fld.copy()
+    for di in range(-n, n + 1):
+        for dj in range(-n, n + 1):
+            if (di or dj) and di * di + dj * dj <= radius_cells * radius_cells + 1e-9:
+                s = pad_s[n + di:n + di + rows, n + dj:n + dj + cols]
+                better = s > best_s
+                best_s = np.where(better, s, best_s)
+                best_f = np.where(better[..., None],
+                                  pad_f[n + di:n + di + rows, n + dj:n + dj + cols], best_f)
+    return best_f
+
+
+@pytest.mark.parametrize("radius", [1.0, 1.5, 2.0, 3.3, 6.0])
+def test_compiled_flow_inflation_equals_the_offset_scan(radius):
+    from flowplan.costmap import _inflate_field
+
+    rng = np.random.default_rng(int(radius * 10))
+    rows, cols = 17, 23
+    fld = np.zeros((rows, cols, 3))
+    # few distinct strengths, so that ties between different fields are common
+    fld[..., 0] = 1.0 + rng.integers(0, 3, (rows, cols)) * 0.5
+    ang = rng.integers(0, 4, (rows, cols)) * (np.pi / 2)
+    amp = rng.integers(0, 2, (rows, cols)) * 0.25
+    fld[..., 0] += amp
+    fld[..., 1], fld[..., 2] = -amp * np.cos(ang), -amp * np.sin(ang)
+    np.testing.assert_array_equal(_inflate_field(fld, radius), _inflate_reference(fld, radius))
+
+
+def test_edge_costs_and_multipliers_match_the_whole_array_formula():
+    from flowplan.costmap import MOVE_ANGLES
+
+    rng = np.random.default_rng(9)
+    cm = random_costmap(rng, 12, 15, p_occ=0.2)
+    fld = cm.field
+    mult = np.maximum(fld[..., 0:1] + fld[..., 1:2] * np.cos(MOVE_ANGLES)
+                      + fld[..., 2:3] * np.sin(MOVE_ANGLES), 1.0)
+    np.testing.assert_array_equal(cm.multipliers, mult)  # bit-identical, move by move
+    rows, cols = cm.shape
+    for (i, j) in free_cells(cm)[:40]:
+        for k in range(8):
+            a, b = i + int(MOVE_DI[k]), j + int(MOVE_DJ[k])
+            c = cm.edge_costs[i, j, k]
+            if math.isfinite(c):
+                length = 0.3 * (math.sqrt(2) if k % 2 else 1.0)
+                assert c == length * 0.5 * (mult[i, j, k] + mult[a, b, k])
+
+
+def test_with_weights_reuses_the_layers_and_equals_a_fresh_build():
+    rng = np.random.default_rng(4)
+    cm = random_costmap(rng, 14, 16, p_occ=0.2)
+    cm.components  # noqa: B018 - cached before, shared after
+    w = CostWeights(w_up=1.5, w_flow=0.1, flow_inflation=0.6)
+    other = cm.with_weights(w)
+    fresh = Costmap.from_occupancy(cm.occupied, resolution=0.3, mod=cm.mod, weights=w)
+    assert other.lethal is cm.lethal and other.components is cm.components
+    np.testing.assert_array_equal(other.field, fresh.field)
+    np.testing.assert_array_equal(other.edge_costs, fresh.edge_costs)
+    assert other.weights == w and other.flow_scale == fresh.flow_scale
+    with pytest.raises(Exception, match="weights must be a CostWeights"):
+        cm.with_weights({"w_up": 1.0})
+
+
+# ---------------------------------------------------------------- OMPL's per-call callbacks
+def test_ompl_motion_callbacks_equal_the_segment_integrals():
+    from flowplan.costmap import segment_cost, segment_is_free
+    from flowplan.planners.ompl_backend import motion_callbacks
+
+    rng = np.random.default_rng(12)
+    cm = random_costmap(rng, 12, 16, p_occ=0.2)
+    cost, is_free = motion_callbacks(cm)
+    x0, y0, x1, y1 = cm.grid.bounds
+    pts = rng.uniform([x0 - 0.5, y0 - 0.5], [x1 + 0.5, y1 + 0.5], (400, 2))
+    pts[::7] = np.round(pts[::7] / 0.3) * 0.3  # cell corners and edges
+    segs = list(zip(pts[:-1].tolist(), pts[1:].tolist(), strict=True))
+    segs += [((1.5, 1.5), (1.5, 1.5)), ((0.3, 0.3), (1.2, 1.2)), ((0.45, 0.15), (0.45, 2.85))]
+    for (a, b), (c, d) in segs:
+        assert cost(a, b, c, d) == segment_cost(cm, a, b, c, d, strict=False)
+        inside = all(cm.grid.contains(x, y) for x, y in ((a, b), (c, d)))
+        if inside:
+            assert is_free(a, b, c, d) == segment_is_free(cm, a, b, c, d)

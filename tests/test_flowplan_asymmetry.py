@@ -63,7 +63,8 @@ def test_bitstar_asymmetry(office):
 
 
 def test_without_flow_weights_both_directions_are_equally_long(office):
-    c = compare(office.with_weights(ZERO), "A", "B")
+    # the grid paths (any-angle shortcuts are greedy from one end: 10.83 vs 10.53 m here)
+    c = compare(office.with_weights(ZERO), "A", "B", any_angle=False)
     assert c.forward.metrics.length_m == pytest.approx(c.backward.metrics.length_m, abs=1e-9)
     assert c.forward.result.cost == pytest.approx(c.forward.metrics.length_m, abs=1e-9)
     assert door_of(c.forward.result.path_xy) == door_of(c.backward.result.path_xy) == "west"

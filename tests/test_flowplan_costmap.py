@@ -124,16 +124,18 @@ def test_three_by_three_all_moves_by_hand():
 
 
 def test_uncertain_cell_gets_the_entropy_term_and_no_direction():
-    # Half east, half north: entropy log 2 = ⅓ log 8 → κ = 0.
+    # Half east, half north: entropy log 2 = ⅓ log 8 → κ = 0 (by the entropy ramp; "auto"
+    # also takes the resultant along east, 0.5, into account → κ 0.5).
     g = grid(1, 1)
     h = np.zeros((1, 1, 8))
     h[0, 0, 0] = h[0, 0, 2] = 5
     mod = mod_from_hist(g, h)
-    cm = Costmap.from_occupancy(np.zeros((1, 1), bool), resolution=1.0, mod=mod, weights=W)
+    we = CostWeights(**{**W.to_dict(), "confidence": "entropy"})
+    cm = Costmap.from_occupancy(np.zeros((1, 1), bool), resolution=1.0, mod=mod, weights=we)
     assert cm.kappa[0, 0] == pytest.approx(0.0, abs=1e-9)
     np.testing.assert_allclose(cm.multipliers[0, 0], 1 + 0.5 + 1.0, atol=1e-9)
     # the histogram variant: 2·Σ p_b (1 − cos(α − θ_b))/2 = 1 − (cos α + sin α)/2
-    wh = CostWeights(**{**W.to_dict(), "upstream": "histogram"})
+    wh = CostWeights(**{**we.to_dict(), "upstream": "histogram"})
     cmh = Costmap.from_occupancy(np.zeros((1, 1), bool), resolution=1.0, mod=mod, weights=wh)
     want = [2.5 + 1 - (math.cos(a) + math.sin(a)) / 2 for a in MOVE_ANGLES]
     np.testing.assert_allclose(cmh.multipliers[0, 0], want, atol=1e-9)
@@ -146,7 +148,9 @@ def test_confidence_ramp_between_a_sixth_and_a_third():
     h[0, 1, 0], h[0, 1, 1] = 8, 2  # ≈ 0.241 → inside the ramp
     h[0, 2, :] = 1  # uniform → κ = 0
     mod = mod_from_hist(g, h)
-    cm = Costmap.from_occupancy(np.zeros((1, 3), bool), resolution=1.0, mod=mod, weights=W)
+    # the entropy ramp alone ("auto" also takes the resultant ramp: 8/2 gives R_d 0.94 → κ 1)
+    we = CostWeights(**{**W.to_dict(), "confidence": "entropy"})
+    cm = Costmap.from_occupancy(np.zeros((1, 3), bool), resolution=1.0, mod=mod, weights=we)
     e = -(0.8 * math.log(0.8) + 0.2 * math.log(0.2)) / math.log(8)
     np.testing.assert_allclose(cm.kappa[0], [1.0, (1 / 3 - e) / (1 / 6), 0.0], atol=1e-9)
 

@@ -683,6 +683,8 @@ class _Runner:
         rows = []
         waiting = {i for seat in self.seats.values() for i in seat.stage.enqueued()}
         for a in self.sim.agents():
+            if a.id not in self.our_id:  # a body the scene does not own (a robot): not a person
+                continue
             x, y = a.position
             px, py = prev.get(a.id, (x, y))
             vx, vy = (x - px) / period, (y - py) / period

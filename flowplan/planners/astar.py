@@ -2,50 +2,54 @@
 
 How it is fast
 --------------
-A* with a consistent heuristic ``h`` is exactly Dijkstra's algorithm on the *reduced* costs
-``c'(u, v) = c(u, v) − h(u) + h(v) ≥ 0``: the reduced distance of a node is
-``g(v) + h(v) − h(s)``, so settling nodes in order of reduced distance is settling them in
-order of ``f = g + h``, and the nodes settled before the goal are those with ``f < C*``, the
-A* set. This module therefore computes the reduced costs with numpy, in the costmap's fixed
-8-slots-per-cell CSR layout (shifted slices, no gathers), and runs the compiled
-:func:`scipy.sparse.csgraph.dijkstra` on them with a ``limit``: only nodes with reduced
-distance ``<= limit`` are explored. The reduced distance of the goal, ``C* − h(s)``, is not
-known in advance, so the limit starts at 10 % of ``h(s)`` and doubles until the goal is
-reached (each try costs about twice the last, so the total stays within a small factor of
-one search). Reachability is decided first from the costmap's connected components, so an
-unreachable goal is reported without searching.
+A compiled (numba, :mod:`flowplan._kernels`) goal-directed A* on the costmap's own edge
+costs (:attr:`~flowplan.costmap.Costmap.edge_costs`, 8 slots per cell, ``inf`` = no move):
 
-The heuristic is :meth:`~flowplan.costmap.Costmap.heuristic`: the octile distance raised by
-ALT landmark bounds where the costmap has landmarks (maps up to
-:data:`~flowplan.costmap.LANDMARK_MAX_CELLS` cells); a route via a landmark also bounds
-``C*`` from above and so caps the limit.
+* a binary heap of ``(f, g, cell)`` with lazy deletion, ordered by ``f = g + h`` and, on
+  equal ``f``, by the *larger* ``g`` (deeper nodes first: fewer nodes on plateaus);
+* the search stops when the goal is popped;
+* the heuristic is evaluated only on the cells the search touches: the octile distance times
+  the costmap's smallest multiplier (``m_min ≥ 1``; every move costs at least
+  ``length · m_min``, so this stays admissible and consistent), raised by the ALT landmark
+  bounds where the costmap has landmarks (maps up to
+  :data:`~flowplan.costmap.LANDMARK_MAX_CELLS` cells; the 3 best for the query's start);
+* the per-cell arrays (g, h, parent, a generation stamp) live in a :class:`GridAStar`
+  workspace kept per costmap and reused by every query: a cell's entries count only where its
+  stamp is this query's, so no query initialises the whole map.
 
-Measured (benchmarks/RESULTS.md, 2-core machine): a pure-Python ``heapq`` A* with flat arrays
-and lazy deletion runs at ~250k expansions/s, 3–5× faster than ``networkx.astar_path`` and
-1.2 s across the 1.7 M-cell nav2 warehouse; this one is 7–12× faster than networkx on the
-hospital and takes 0.39 s across the warehouse.
+So a query costs time in proportion to the cells it settles, with no whole-map term.
+Unreachable goals are rejected from the costmap's connected components before searching.
+The returned cost is ``g(goal)``: the sum of the edge costs along the path, in path order.
 
-The path is rebuilt from Dijkstra's predecessors and its cost is re-summed with the original
-edge costs (the reduced costs only order the search), so the cost is the plain sum of
-:attr:`~flowplan.costmap.Costmap.edge_costs` along the moves.
+The previous implementation (reduced costs over the whole map + a limited
+:func:`scipy.sparse.csgraph.dijkstra`) is kept as :func:`scipy_astar_cells`, the reference of
+the tests and the benchmark only.
 """
 
 from __future__ import annotations
 
 import math
+import threading
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csgraph
 
-from flowplan.costmap import MOVE_DI, MOVE_DJ, Costmap
+from flowplan.costmap import ACTIVE_LANDMARKS, MOVE_DI, MOVE_DJ, Costmap
 from flowplan.errors import NoPathError
 
-__all__ = ["GridSearchResult", "astar_cells"]
+__all__ = ["GridAStar", "GridSearchResult", "astar_cells", "planner_for", "scipy_astar_cells"]
 
 _INITIAL_LIMIT_FRACTION = 0.1
 _LIMIT_GROWTH = 2.0
-"""First limit on the reduced goal distance, as a fraction of ``h(start)``."""
+"""First limit on the reduced goal distance, as a fraction of ``h(start)`` (reference only)."""
+
+_KERNEL: list = [None]
+"""The compiled search, :func:`flowplan._kernels.astar_search`, once imported."""
+
+_HEAP_START = 1024
+"""Initial heap capacity (entries); it doubles when full and stays grown for later queries."""
 
 
 @dataclass(frozen=True)
@@ -59,9 +63,9 @@ class GridSearchResult:
     cost : float
         Sum of the edge costs along the moves [m].
     expanded : int
-        Nodes settled by the search, summed over the limit's tries.
+        Nodes settled (popped and closed) by the search.
     tries : int
-        Number of Dijkstra runs (limit doublings + 1).
+        Searches run: 1 (0 for ``start == goal``); the scipy reference counts its limit tries.
     """
 
     cells: np.ndarray
@@ -70,10 +74,126 @@ class GridSearchResult:
     tries: int
 
 
+class GridAStar:
+    """A* on one costmap, with a workspace reused by every query.
+
+    Holds ``4 + 8 + 8 + 4 = 24`` bytes per cell (stamp int32, g and h float64, parent int32)
+    plus a heap that grows with the largest search so far. Queries on one instance are
+    serialised by a lock (the workspace is shared), so it may be used from several threads.
+
+    Parameters
+    ----------
+    cm
+        The costmap; its :attr:`~flowplan.costmap.Costmap.edge_costs` are read once here.
+    """
+
+    def __init__(self, cm: Costmap):
+        rows, cols = cm.shape
+        n = rows * cols
+        self.cm = cm
+        self._ec = np.ascontiguousarray(cm.edge_costs, dtype=np.float64).reshape(-1)
+        self._offs = (MOVE_DI * cols + MOVE_DJ).astype(np.int64)
+        self._mdi, self._mdj = MOVE_DI.astype(np.int64), MOVE_DJ.astype(np.int64)
+        # The smallest multiplier over every heading: min(a0 - |(a_c, a_s)|), at least 1;
+        # above 1 shaved by 1e-14 so that rounding never makes the heuristic overestimate.
+        m = cm.min_multiplier
+        self._hscale = 1.0 if m <= 1.0 else m * (1.0 - 1e-14)
+        self._stamp = np.zeros(n, np.int32)
+        self._g = np.empty(n, np.float64)
+        self._h = np.empty(n, np.float64)
+        self._parent = np.empty(n, np.int32)
+        self._gen = np.zeros(1, np.int64)
+        self._heap = (np.empty(_HEAP_START), np.empty(_HEAP_START),
+                      np.empty(_HEAP_START, np.int64))
+        self._lock = threading.Lock()
+        self._no_lm = np.zeros((0, 1)), np.zeros((0, 1))
+        self._active = np.zeros(max(1, ACTIVE_LANDMARKS), np.int64)
+        self._comp = cm.components.reshape(-1)
+        self._cols = cols
+        self._r = float(cm.grid.resolution)
+        self._run(0, 0, *self._no_lm)  # load (or compile) the kernel now, not in a query
+
+    def _run(self, s: int, t: int, fwd, back):
+        kernel = _KERNEL[0]
+        if kernel is None:  # numba is imported on the first search, not with flowplan
+            from flowplan._kernels import astar_search
+
+            kernel = _KERNEL[0] = astar_search
+        with self._lock:
+            cost, expanded, path, *heap = kernel(
+                self._ec, self._cols, self._offs, self._mdi, self._mdj, s, t, self._r,
+                self._hscale, fwd, back, ACTIVE_LANDMARKS, self._active, self._stamp, self._g,
+                self._h, self._parent, self._gen, *self._heap)
+            self._heap = tuple(heap)
+        return cost, expanded, path
+
+    def search(self, start: tuple[int, int], goal: tuple[int, int], *,
+               landmarks: bool = True) -> GridSearchResult:
+        """The cheapest move sequence from cell ``start`` to cell ``goal`` (see
+        :func:`astar_cells`)."""
+        cols = self._cols
+        s = int(start[0]) * cols + int(start[1])
+        t = int(goal[0]) * cols + int(goal[1])
+        comp = self._comp
+        if comp[s] == 0 or comp[s] != comp[t]:
+            raise NoPathError(
+                f"no path from cell {tuple(start)} to cell {tuple(goal)}: they are not "
+                "connected through free cells"
+            )
+        if s == t:
+            return GridSearchResult(np.array([start], dtype=np.int64), 0.0, 1, 0)
+        lm = self.cm.landmarks if landmarks else None
+        tables = self._no_lm if lm is None else (lm.from_landmark, lm.to_landmark)
+        cost, expanded, cells = self._run(s, t, *tables)
+        if not math.isfinite(cost):  # cannot happen for a goal in the start's component
+            raise NoPathError(f"no path from cell {tuple(start)} to cell {tuple(goal)}")
+        return GridSearchResult(cells=cells, cost=float(cost), expanded=int(expanded), tries=1)
+
+
+_PLANNERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PLANNERS_LOCK = threading.Lock()
+
+
+def planner_for(cm: Costmap) -> GridAStar:
+    """The :class:`GridAStar` of ``cm``, created on first use and kept while ``cm`` lives."""
+    p = _PLANNERS.get(cm)
+    if p is None:
+        with _PLANNERS_LOCK:
+            p = _PLANNERS.get(cm)
+            if p is None:
+                p = _PLANNERS[cm] = GridAStar(cm)
+    return p
+
+
 def astar_cells(
     cm: Costmap, start: tuple[int, int], goal: tuple[int, int], *, landmarks: bool = True
 ) -> GridSearchResult:
     """The cheapest 8-connected move sequence from cell ``start`` to cell ``goal``.
+
+    Both cells must be free (the caller validates them; see :func:`flowplan.plan`). Runs on
+    the costmap's :func:`planner_for` workspace.
+
+    Parameters
+    ----------
+    landmarks
+        Use the ALT landmark bounds in the heuristic where the costmap has them; False: the
+        octile heuristic (times the smallest multiplier) only.
+
+    Raises
+    ------
+    NoPathError
+        When ``goal`` is not reachable from ``start`` (naming both cells).
+    """
+    return planner_for(cm).search(start, goal, landmarks=landmarks)
+
+
+def scipy_astar_cells(
+    cm: Costmap, start: tuple[int, int], goal: tuple[int, int], *, landmarks: bool = True
+) -> GridSearchResult:
+    """The former implementation, kept as the tests' and the benchmark's reference.
+
+    A* as Dijkstra on reduced costs: :func:`scipy.sparse.csgraph.dijkstra` with a limit that
+    doubles until the goal is reached, on the whole map's reduced-cost CSR (rebuilt per query).
 
     Both cells must be free (the caller validates them; see :func:`flowplan.plan`).
 

@@ -34,10 +34,10 @@ import time
 
 import numpy as np
 
-from flowplan.costmap import Costmap, path_cost, segment_cost, segment_is_free
+from flowplan.costmap import Costmap, path_cost, segment_is_free
 from flowplan.errors import InvalidArgumentError, NoPathError, PlannerError
 
-__all__ = ["OMPL_PLANNERS", "plan_ompl"]
+__all__ = ["OMPL_PLANNERS", "motion_callbacks", "plan_ompl"]
 
 OMPL_PLANNERS = {
     "rrtstar": "RRTstar",
@@ -219,6 +219,93 @@ def _solve(ob, og, ou, cm, start_xy, goal_xy, planner, *, time_budget, seed, sim
     return path_xy, counts["motion_checks"], info
 
 
+def motion_callbacks(cm: Costmap):
+    """``(cost(x0, y0, x1, y1), is_free(x0, y0, x1, y1))``: the objective's and the motion
+    validator's per-call work, as cheap as Python allows.
+
+    The same cell walk (Amanatides–Woo) and the same arithmetic, in the same order, as
+    :func:`~flowplan.costmap.segment_cost` (``strict=False``) and
+    :func:`~flowplan.costmap.segment_is_free`, so the values are identical; but the per-cell
+    tables (the field's ``a0, a_c, a_s`` and the lethal mask, flat) are bound once here, and
+    a call builds no lists: each crossed cell is costed (or checked) as it is reached.
+    """
+    fast = cm._fast
+    a0, ac, as_, lethal = fast.a0, fast.ac, fast.as_, fast.lethal
+    rows, cols, gx0, gy0, r = fast.rows, fast.cols, fast.x0, fast.y0, fast.r
+    floor, hypot, inf = math.floor, math.hypot, math.inf
+
+    def walk(x0, y0, x1, y1, cost_mode):
+        u0 = (x0 - gx0) / r
+        v0 = (y0 - gy0) / r
+        du = (x1 - gx0) / r - u0
+        dv = (y1 - gy0) / r - v0
+        norm = hypot(du, dv)
+        if norm == 0.0:
+            if cost_mode:
+                return 0.0
+            j, i = floor(u0), floor(v0)
+            return 0 <= i < rows and 0 <= j < cols and not lethal[i * cols + j]
+        length = norm * r
+        ca, sa = du / norm, dv / norm
+        j = floor(u0)
+        i = floor(v0)
+        if du > 0:
+            sj, tx, dtx = 1, (j + 1 - u0) / du, 1.0 / du
+        elif du < 0:
+            sj, tx, dtx = -1, (j - u0) / du, -1.0 / du
+        else:
+            sj, tx, dtx = 0, inf, inf
+        if dv > 0:
+            si, ty, dty = 1, (i + 1 - v0) / dv, 1.0 / dv
+        elif dv < 0:
+            si, ty, dty = -1, (i - v0) / dv, -1.0 / dv
+        else:
+            si, ty, dty = 0, inf, inf
+        total = 0.0
+        t = 0.0
+        while True:
+            tn = tx if tx < ty else ty
+            if tn > 1.0:
+                tn = 1.0
+            if tn > t:
+                ln = (tn - t) * length
+                inside = 0 <= i < rows and 0 <= j < cols
+                if cost_mode:
+                    if inside:
+                        c = i * cols + j
+                        m = a0[c] + ac[c] * ca + as_[c] * sa
+                        total += ln * (m if m > 1.0 else 1.0)
+                    else:
+                        total += ln
+                elif ln > 1e-9 and (not inside or lethal[i * cols + j]):
+                    return False
+            if tn >= 1.0:
+                break
+            if tx < ty:
+                j += sj
+                t = tx
+                tx += dtx
+            elif ty < tx:
+                i += si
+                t = ty
+                ty += dty
+            else:
+                i += si
+                j += sj
+                t = tx
+                tx += dtx
+                ty += dty
+        return total if cost_mode else True
+
+    def cost(x0, y0, x1, y1):
+        return walk(x0, y0, x1, y1, True)
+
+    def is_free(x0, y0, x1, y1):
+        return walk(x0, y0, x1, y1, False)
+
+    return cost, is_free
+
+
 _CLASSES: list = []
 
 
@@ -233,12 +320,12 @@ def _classes(ob):
 
         def __init__(self, si, cm: Costmap):
             super().__init__(si)
-            self._cm = cm
+            self._free = motion_callbacks(cm)[1]
             self.calls = 0
 
         def checkMotion(self, s1, s2):  # noqa: N802 - OMPL's name
             self.calls += 1
-            return segment_is_free(self._cm, s1[0], s1[1], s2[0], s2[1])
+            return self._free(s1[0], s1[1], s2[0], s2[1])
 
     class FlowObjective(ob.PathLengthOptimizationObjective):
         """Asymmetric: the integral of the costmap's multiplier field along the motion.
@@ -251,13 +338,13 @@ def _classes(ob):
 
         def __init__(self, si, cm: Costmap):
             super().__init__(si)
-            self._cm = cm
+            self._motion = motion_callbacks(cm)[0]
             self._cost = ob.Cost
             self.calls = 0
 
         def motionCost(self, s1, s2):  # noqa: N802
             self.calls += 1
-            return self._cost(segment_cost(self._cm, s1[0], s1[1], s2[0], s2[1], strict=False))
+            return self._cost(self._motion(s1[0], s1[1], s2[0], s2[1]))
 
         def motionCostHeuristic(self, s1, s2):  # noqa: N802
             return self._cost(hypot(s2[0] - s1[0], s2[1] - s1[1]))

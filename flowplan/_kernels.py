@@ -1,0 +1,295 @@
+"""Compiled kernels (numba): the grid A* search and the flow layer's disk inflation.
+
+Imported lazily (on the first A* query or the first flow inflation wider than one cell), so
+``import flowplan`` does not pay numba's import. Each kernel is compiled once per machine and
+cached on disk (``@njit(cache=True)``): numba writes the cache next to this file when that
+folder is writable, else into the user's cache folder (``~/.cache/numba`` style, or
+``$NUMBA_CACHE_DIR`` when set). Where no cache location is writable at all, the kernels are
+compiled in memory instead on every process's first call (about 1–2 s, see docs/flowplan.md).
+
+Why numba rather than Cython or a C extension: it is a plain wheel (numba + llvmlite) that
+installs with the README's ``pip install -e ".[test]"`` and needs no compiler on the machine,
+and the source stays Python next to its reference implementation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["astar_search", "inflate_disk"]
+
+
+def _jit(fn):
+    """``njit(cache=True)``, or an in-memory ``njit`` where no cache folder is writable."""
+    try:
+        return njit(cache=True, boundscheck=False)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        return njit(cache=False, boundscheck=False)(fn)
+
+
+_SQRT2_M1 = math.sqrt(2.0) - 1.0
+
+
+@_jit
+def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, active, stamp, g, h,
+                 parent, gen, heap_f, heap_g, heap_v):  # pragma: no cover - compiled
+    """A* from flat cell ``s`` to ``t`` on the 8-slot edge costs ``ec`` (n·8,) [m].
+
+    ``stamp``/``g``/``h``/``parent`` (n,) are the workspace, reused across queries: a cell's
+    entries are valid only where ``stamp`` equals this query's ``2·gen`` (touched) or
+    ``2·gen + 1`` (closed), so nothing is re-initialised per query. ``gen`` (1,) int64 is
+    advanced here. The heap arrays are grown (and returned) when full.
+
+    Returns ``(cost, expanded, path ((L, 2) cells (i, j), start → goal), heap_f, heap_g,
+    heap_v)``; ``cost = inf`` and an empty path when ``t`` is unreachable. Heap keys are
+    ``f`` quantised to ``1e-13·h(s)`` (see below), ties going to the larger ``g``.
+    """
+    gen[0] += 1
+    if 2 * gen[0] + 1 >= 2147483647:  # int32 stamps exhausted: one full reset per 1e9 queries
+        stamp[:] = 0
+        gen[0] = 1
+    seen = np.int32(2 * gen[0])
+    done = np.int32(seen + 1)
+    ti = t // cols
+    tj = t - ti * cols
+    # ALT: of the landmarks whose tables reach t, the ``nactive`` with the best bound at s
+    # (ties: the lower index), chosen by insertion into ``active``.
+    na = 0
+    best = np.empty(max(nactive, 1), np.float64)
+    for k in range(fwd.shape[0]):
+        if not (math.isfinite(fwd[k, t]) and math.isfinite(back[k, t])):
+            continue
+        bk = max(fwd[k, t] - fwd[k, s], back[k, s] - back[k, t])
+        pos = na
+        while pos > 0 and best[pos - 1] < bk:
+            pos -= 1
+        if pos >= nactive:
+            continue
+        last = na if na < nactive else nactive - 1
+        for q in range(last, pos, -1):
+            best[q] = best[q - 1]
+            active[q] = active[q - 1]
+        best[pos] = bk
+        active[pos] = k
+        if na < nactive:
+            na += 1
+
+    # h(s)
+    si = s // cols
+    sj = s - si * cols
+    a = abs(si - ti)
+    b = abs(sj - tj)
+    hs = r * (max(a, b) + _SQRT2_M1 * min(a, b)) * hscale
+    for q in range(na):
+        k = active[q]
+        v1 = fwd[k, t] - fwd[k, s]
+        v2 = back[k, s] - back[k, t]
+        if v1 > hs:
+            hs = v1
+        if v2 > hs:
+            hs = v2
+    # Keys are f in units of 1e-13·h(s): rounding noise (~1e-16·f per move) no longer
+    # splits ties, so the larger-g rule decides them. Closed cells are not reopened, so a
+    # path of L moves can come out at most ~L units (5e-10 relative at L = 5000) above the
+    # optimum; measured: equal to 1e-13 (tests, benchmarks/RESULTS.md).
+    invq = 1e13 / hs if hs > 0.0 else 1e13
+    stamp[s] = seen
+    g[s] = 0.0
+    h[s] = hs
+    parent[s] = -1
+    heap_f[0] = math.floor(hs * invq + 0.5)
+    heap_g[0] = 0.0
+    heap_v[0] = s
+    size = 1
+    expanded = 0
+    while True:
+        state, size, expanded = _astar_core(
+            ec, cols, offs, mdi, mdj, t, r, hscale, fwd, back, active, na, invq, ti, tj,
+            stamp, g, h, parent, seen, done, heap_f, heap_g, heap_v, size, expanded)
+        if state != 2:
+            break
+        # The heap is full: grow it here, outside the hot loop (rebinding arrays inside the
+        # loop made numba's reference counting cost ~40 % of the search), and resume.
+        cap = 2 * heap_f.shape[0]
+        nf = np.empty(cap, np.float64)
+        ngg = np.empty(cap, np.float64)
+        nv = np.empty(cap, np.int64)
+        nf[:size] = heap_f[:size]
+        ngg[:size] = heap_g[:size]
+        nv[:size] = heap_v[:size]
+        heap_f = nf
+        heap_g = ngg
+        heap_v = nv
+    found = state == 1
+    if not found:
+        return np.inf, expanded, np.empty((0, 2), np.int64), heap_f, heap_g, heap_v
+    length = 1
+    node = t
+    while node != s:
+        node = parent[node]
+        length += 1
+    path = np.empty((length, 2), np.int64)
+    node = t
+    for q in range(length - 1, -1, -1):
+        path[q, 0] = node // cols
+        path[q, 1] = node - (node // cols) * cols
+        node = parent[node]
+    return g[t], expanded, path, heap_f, heap_g, heap_v
+
+
+@_jit
+def _astar_core(ec, cols, offs, mdi, mdj, t, r, hscale, fwd, back, active, na, invq, ti,
+                tj, stamp, g, h, parent, seen, done, heap_f, heap_g, heap_v, size,
+                expanded):  # pragma: no cover - compiled
+    """The search loop of :func:`astar_search`; returns ``(state, size, expanded)`` with
+    state 1 = goal popped, 0 = heap exhausted, 2 = heap full (grow it and call again)."""
+    cap = heap_f.shape[0]
+    while size > 0:
+        if size + 8 > cap:  # room for this node's pushes, else let the caller grow the heap
+            return 2, size, expanded
+        # pop the minimum (f, then larger g)
+        u = heap_v[0]
+        gu_e = heap_g[0]
+        size -= 1
+        if size > 0:
+            lf = heap_f[size]
+            lg = heap_g[size]
+            lv = heap_v[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                c2 = c + 1
+                if c2 < size and (heap_f[c2] < heap_f[c]
+                                  or (heap_f[c2] == heap_f[c] and heap_g[c2] > heap_g[c])):
+                    c = c2
+                if heap_f[c] < lf or (heap_f[c] == lf and heap_g[c] > lg):
+                    heap_f[i] = heap_f[c]
+                    heap_g[i] = heap_g[c]
+                    heap_v[i] = heap_v[c]
+                    i = c
+                else:
+                    break
+            heap_f[i] = lf
+            heap_g[i] = lg
+            heap_v[i] = lv
+        if stamp[u] == done or gu_e > g[u]:
+            continue  # stale entry (lazy deletion)
+        stamp[u] = done
+        expanded += 1
+        if u == t:
+            return 1, size, expanded
+        gu = g[u]
+        base = u * 8
+        ui = u // cols  # one division per settled cell; neighbours add the move's steps
+        uj = u - ui * cols
+        for k8 in range(8):
+            c_uv = ec[base + k8]
+            if c_uv == np.inf:
+                continue
+            v = u + offs[k8]
+            ng = gu + c_uv
+            sv = stamp[v]
+            if sv == done:  # consistent heuristic: a closed cell's g is final
+                continue
+            if sv == seen:
+                if ng >= g[v]:
+                    continue
+                hv = h[v]
+            else:
+                a = abs(ui + mdi[k8] - ti)
+                b = abs(uj + mdj[k8] - tj)
+                hv = r * (max(a, b) + _SQRT2_M1 * min(a, b)) * hscale
+                for q in range(na):
+                    k = active[q]
+                    v1 = fwd[k, t] - fwd[k, v]
+                    v2 = back[k, v] - back[k, t]
+                    if v1 > hv:
+                        hv = v1
+                    if v2 > hv:
+                        hv = v2
+                h[v] = hv
+            stamp[v] = seen
+            g[v] = ng
+            parent[v] = u
+            fv = math.floor((ng + hv) * invq + 0.5)
+            # sift up
+            i = size
+            size += 1
+            while i > 0:
+                p = (i - 1) >> 1
+                if fv < heap_f[p] or (fv == heap_f[p] and ng > heap_g[p]):
+                    heap_f[i] = heap_f[p]
+                    heap_g[i] = heap_g[p]
+                    heap_v[i] = heap_v[p]
+                    i = p
+                else:
+                    break
+            heap_f[i] = fv
+            heap_g[i] = ng
+            heap_v[i] = v
+    return 0, size, expanded
+
+
+@_jit
+def inflate_disk(strength, radius2, n):  # pragma: no cover - compiled
+    """Index of the cell each cell takes its flow field from: the strongest within the disk.
+
+    ``strength`` (rows, cols) float64 ``>= 0``; the disk holds the offsets ``(di, dj)`` with
+    ``di² + dj² <= radius2`` and ``|di|, |dj| <= n``. The rule of the former offset scan, kept
+    exactly: a cell keeps its own field unless some cell in its disk is strictly stronger;
+    then it takes the first strongest in ``(di, dj)`` lexicographic order. Computed row offset
+    by row offset with a sliding-window maximum (a monotonic deque, first index on ties), so
+    the work is ``O(rows·cols·(2n + 1))`` instead of ``O(rows·cols·n²)``.
+
+    Returns the flat source index (rows, cols) int64.
+    """
+    rows, cols = strength.shape
+    best_s = strength.copy()
+    src = np.empty((rows, cols), np.int64)
+    for i in range(rows):
+        for j in range(cols):
+            src[i, j] = i * cols + j
+    dq = np.empty(cols, np.int64)
+    wmax = np.empty(cols, np.float64)
+    warg = np.empty(cols, np.int64)
+    for di in range(-n, n + 1):
+        w = 0
+        while (w + 1) <= n and di * di + (w + 1) * (w + 1) <= radius2:
+            w += 1
+        if di * di > radius2:
+            continue
+        for i in range(rows):
+            ii = i + di
+            if ii < 0 or ii >= rows:
+                continue
+            row = strength[ii]
+            # sliding max over columns [j - w, j + w], first (lowest) index on ties
+            head = 0
+            tail = 0
+            nxt = 0  # next column to enter the window
+            for j in range(cols):
+                hi = j + w
+                if hi > cols - 1:
+                    hi = cols - 1
+                while nxt <= hi:
+                    x = row[nxt]
+                    while tail > head and row[dq[tail - 1]] < x:  # keep earlier equals
+                        tail -= 1
+                    dq[tail] = nxt
+                    tail += 1
+                    nxt += 1
+                lo = j - w
+                while dq[head] < lo:
+                    head += 1
+                wmax[j] = row[dq[head]]
+                warg[j] = dq[head]
+            for j in range(cols):
+                if wmax[j] > best_s[i, j]:
+                    best_s[i, j] = wmax[j]
+                    src[i, j] = ii * cols + warg[j]
+    return src
