@@ -268,6 +268,14 @@ def predict_from_clip(map_arg, clip: Path, checkpoint: Path | None):
     return mod, checkpoint
 
 
+def _collect_ompl() -> None:
+    """Collect garbage so that no OMPL object outlives the planning (nanobind prints "leaked"
+    lines at exit otherwise); skipped when OMPL was never imported (a collection costs ~0.1 s
+    of a cold ``flowplan plan`` with numba loaded)."""
+    if "ompl" in sys.modules:
+        gc.collect()
+
+
 def _one_line(text: str) -> str:
     """A message as one line: lines joined by '; ' (a YAML parser's caret lines dropped)."""
     lines = [ln.strip() for ln in str(text).splitlines()]
@@ -308,7 +316,7 @@ def _cmd_plan(args) -> int:
         res = plan(cm, s, t, args.planner, snap_radius=snap, time_budget=budget, seed=seed,
                    any_angle=not args.raw_grid_path)
         routes.append(Route(label, res, route_metrics(cm, res.path_xy)))
-    gc.collect()  # no OMPL object may outlive the planning (nanobind "leaked" lines)
+    _collect_ompl()
     src = Path(cm.source) if cm.source else None
     where = src.parent.name if src is not None and src.name == "map.yaml" else _show(src)
     title = f"{where}: " + ", ".join(
@@ -463,7 +471,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     finally:
-        gc.collect()
+        _collect_ompl()
 
 
 if __name__ == "__main__":

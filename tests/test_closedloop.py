@@ -152,6 +152,25 @@ def test_tiny_episode_end_to_end_is_deterministic():
     assert a.robot[0, 0] == pytest.approx(a.plans[0][0])
 
 
+def test_the_robot_follows_the_grid_path():
+    # The any-angle shortcut can graze a door jamb closer than the robot's radius (a body
+    # stuck there for the rest of a hospital episode): the robot follows the A* grid path.
+    import inspect
+
+    from flowplan.closedloop import base_costmap
+    from flowplan.planning import plan
+
+    if "any_angle" not in inspect.signature(plan).parameters:
+        pytest.skip("this planner has no any-angle shortcut")
+    res = run_episode("office", "office_sparse", Errand("A", "B"), "none", max_time_s=1.0)
+    from egomod.maps import Site
+
+    cm = base_costmap(Site.load("office"))
+    grid = plan(cm, "A", "B", any_angle=False).path_xy
+    assert len(plan(cm, "A", "B").path_xy) < len(grid)  # the shortcut is another path
+    np.testing.assert_array_equal(res.plans[0][1], grid)
+
+
 def test_drive_json_has_the_keys(capsys):
     rc = cli.main(["drive", "--site", "office", "--scene", "office_sparse", "--start", "A",
                    "--goal", "B", "--mod-source", "none", "--seed", "0", "--max-time", "2",
