@@ -361,8 +361,12 @@ def main() -> None:
         sections.extend(early)
     if not args.no_ompl:
         sections.append(bench_ompl(hosp, args.ompl_budget, args.seed))
-    body = ("Machine shared with other jobs while measuring (2 cores); compare ratios within "
-            "a run.\n\n" + "\n\n".join(f"**{t}**\n\n{tab}" for t, tab in sections))
+    from egomod.io import git_sha
+
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    body = (f"git {git_sha() or '-'}; load average {load} (1/5/15 min, 2 cores) when the run "
+            "ended, so other jobs may have shared the machine: compare ratios within a run."
+            "\n\n" + "\n\n".join(f"**{t}**\n\n{tab}" for t, tab in sections))
     print(body)
     if not args.no_append:
             append_results("flowplan planners (bench_planners.py)", body)

@@ -35,7 +35,7 @@ _SQRT2_M1 = math.sqrt(2.0) - 1.0
 
 @_jit
 def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, active, stamp, g, h,
-                 parent, gen, heap_f, heap_g, heap_v):  # pragma: no cover - compiled
+                 parent, gen, hp):  # pragma: no cover - compiled
     """A* from flat cell ``s`` to ``t`` on the 8-slot edge costs ``ec`` (n·8,) [m].
 
     ``stamp``/``g``/``h``/``parent`` (n,) are the workspace, reused across queries: a cell's
@@ -43,8 +43,9 @@ def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, 
     ``2·gen + 1`` (closed), so nothing is re-initialised per query. ``gen`` (1,) int64 is
     advanced here. The heap arrays are grown (and returned) when full.
 
-    Returns ``(cost, expanded, path ((L, 2) cells (i, j), start → goal), heap_f, heap_g,
-    heap_v)``; ``cost = inf`` and an empty path when ``t`` is unreachable. Heap keys are
+    Returns ``(cost, expanded, path ((L, 2) cells (i, j), start → goal), hp)``; ``hp`` is the
+    heap, rows ``(f, g, cell)`` float64 (a cell index is exact in a float below 2^53; one row
+    is one cache line's worth, where three separate arrays cost three misses per move); ``cost = inf`` and an empty path when ``t`` is unreachable. Heap keys are
     ``f`` quantised to ``1e-13·h(s)`` (see below), ties going to the larger ``g``.
     """
     gen[0] += 1
@@ -100,32 +101,25 @@ def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, 
     g[s] = 0.0
     h[s] = hs
     parent[s] = -1
-    heap_f[0] = math.floor(hs * invq + 0.5)
-    heap_g[0] = 0.0
-    heap_v[0] = s
+    hp[0, 0] = math.floor(hs * invq + 0.5)
+    hp[0, 1] = 0.0
+    hp[0, 2] = s
     size = 1
     expanded = 0
     while True:
         state, size, expanded = _astar_core(
             ec, cols, offs, mdi, mdj, t, r, hscale, fwd, back, active, na, invq, ti, tj,
-            stamp, g, h, parent, seen, done, heap_f, heap_g, heap_v, size, expanded)
+            stamp, g, h, parent, seen, done, hp, size, expanded)
         if state != 2:
             break
         # The heap is full: grow it here, outside the hot loop (rebinding arrays inside the
         # loop made numba's reference counting cost ~40 % of the search), and resume.
-        cap = 2 * heap_f.shape[0]
-        nf = np.empty(cap, np.float64)
-        ngg = np.empty(cap, np.float64)
-        nv = np.empty(cap, np.int64)
-        nf[:size] = heap_f[:size]
-        ngg[:size] = heap_g[:size]
-        nv[:size] = heap_v[:size]
-        heap_f = nf
-        heap_g = ngg
-        heap_v = nv
+        nh = np.empty((2 * hp.shape[0], 3), np.float64)
+        nh[:size] = hp[:size]
+        hp = nh
     found = state == 1
     if not found:
-        return np.inf, expanded, np.empty((0, 2), np.int64), heap_f, heap_g, heap_v
+        return np.inf, expanded, np.empty((0, 2), np.int64), hp
     length = 1
     node = t
     while node != s:
@@ -137,46 +131,46 @@ def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, 
         path[q, 0] = node // cols
         path[q, 1] = node - (node // cols) * cols
         node = parent[node]
-    return g[t], expanded, path, heap_f, heap_g, heap_v
+    return g[t], expanded, path, hp
 
 
 @_jit
 def _astar_core(ec, cols, offs, mdi, mdj, t, r, hscale, fwd, back, active, na, invq, ti,
-                tj, stamp, g, h, parent, seen, done, heap_f, heap_g, heap_v, size,
+                tj, stamp, g, h, parent, seen, done, hp, size,
                 expanded):  # pragma: no cover - compiled
     """The search loop of :func:`astar_search`; returns ``(state, size, expanded)`` with
     state 1 = goal popped, 0 = heap exhausted, 2 = heap full (grow it and call again)."""
-    cap = heap_f.shape[0]
+    cap = hp.shape[0]
     while size > 0:
         if size + 8 > cap:  # room for this node's pushes, else let the caller grow the heap
             return 2, size, expanded
         # pop the minimum (f, then larger g)
-        u = heap_v[0]
-        gu_e = heap_g[0]
+        u = np.int64(hp[0, 2])
+        gu_e = hp[0, 1]
         size -= 1
         if size > 0:
-            lf = heap_f[size]
-            lg = heap_g[size]
-            lv = heap_v[size]
+            lf = hp[size, 0]
+            lg = hp[size, 1]
+            lv = hp[size, 2]
             i = 0
             while True:
                 c = 2 * i + 1
                 if c >= size:
                     break
                 c2 = c + 1
-                if c2 < size and (heap_f[c2] < heap_f[c]
-                                  or (heap_f[c2] == heap_f[c] and heap_g[c2] > heap_g[c])):
+                if c2 < size and (hp[c2, 0] < hp[c, 0]
+                                  or (hp[c2, 0] == hp[c, 0] and hp[c2, 1] > hp[c, 1])):
                     c = c2
-                if heap_f[c] < lf or (heap_f[c] == lf and heap_g[c] > lg):
-                    heap_f[i] = heap_f[c]
-                    heap_g[i] = heap_g[c]
-                    heap_v[i] = heap_v[c]
+                if hp[c, 0] < lf or (hp[c, 0] == lf and hp[c, 1] > lg):
+                    hp[i, 0] = hp[c, 0]
+                    hp[i, 1] = hp[c, 1]
+                    hp[i, 2] = hp[c, 2]
                     i = c
                 else:
                     break
-            heap_f[i] = lf
-            heap_g[i] = lg
-            heap_v[i] = lv
+            hp[i, 0] = lf
+            hp[i, 1] = lg
+            hp[i, 2] = lv
         if stamp[u] == done or gu_e > g[u]:
             continue  # stale entry (lazy deletion)
         stamp[u] = done
@@ -222,16 +216,16 @@ def _astar_core(ec, cols, offs, mdi, mdj, t, r, hscale, fwd, back, active, na, i
             size += 1
             while i > 0:
                 p = (i - 1) >> 1
-                if fv < heap_f[p] or (fv == heap_f[p] and ng > heap_g[p]):
-                    heap_f[i] = heap_f[p]
-                    heap_g[i] = heap_g[p]
-                    heap_v[i] = heap_v[p]
+                if fv < hp[p, 0] or (fv == hp[p, 0] and ng > hp[p, 1]):
+                    hp[i, 0] = hp[p, 0]
+                    hp[i, 1] = hp[p, 1]
+                    hp[i, 2] = hp[p, 2]
                     i = p
                 else:
                     break
-            heap_f[i] = fv
-            heap_g[i] = ng
-            heap_v[i] = v
+            hp[i, 0] = fv
+            hp[i, 1] = ng
+            hp[i, 2] = v
     return 0, size, expanded
 
 

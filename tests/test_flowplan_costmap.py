@@ -323,3 +323,18 @@ def test_path_cost_and_freedom_of_polylines():
     assert not segment_is_free(cm, 0.5, 1.5, 2.5, 1.5)
     assert segment_is_free(cm, 0.5, 0.5, 2.5, 0.5)
     assert not path_is_free(cm, [(0.5, 0.5), (0.5, 3.5)])  # leaves the map
+
+
+def test_small_map_inflation_scan_equals_the_compiled_kernel():
+    # the numpy offset scan (small sites, no kernel load) and the compiled sliding-window kernel
+    # must pick the same source cell everywhere, ties included (integer strengths make many)
+    from flowplan._kernels import inflate_disk
+    from flowplan.costmap import _inflate_disk_small
+
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        rows, cols = (int(v) for v in rng.integers(1, 25, 2))
+        strength = rng.integers(0, 4, (rows, cols)).astype(float)
+        radius = float(rng.uniform(1.0, 4.0))
+        n, r2 = int(np.floor(radius + 1e-9)), radius * radius + 1e-9
+        assert np.array_equal(_inflate_disk_small(strength, r2, n), inflate_disk(strength, r2, n))

@@ -103,8 +103,7 @@ class GridAStar:
         self._h = np.empty(n, np.float64)
         self._parent = np.empty(n, np.int32)
         self._gen = np.zeros(1, np.int64)
-        self._heap = (np.empty(_HEAP_START), np.empty(_HEAP_START),
-                      np.empty(_HEAP_START, np.int64))
+        self._heap = (np.empty((_HEAP_START, 3)),)  # rows (f, g, cell): one cache line each
         self._lock = threading.Lock()
         self._no_lm = np.zeros((0, 1)), np.zeros((0, 1))
         self._active = np.zeros(max(1, ACTIVE_LANDMARKS), np.int64)
