@@ -43,9 +43,10 @@ def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, 
     ``2·gen + 1`` (closed), so nothing is re-initialised per query. ``gen`` (1,) int64 is
     advanced here. The heap arrays are grown (and returned) when full.
 
-    Returns ``(cost, expanded, path ((L, 2) cells (i, j), start → goal), hp)``; ``hp`` is the
-    heap, rows ``(f, g, cell)`` float64 (a cell index is exact in a float below 2^53; one row
-    is one cache line's worth, where three separate arrays cost three misses per move); ``cost = inf`` and an empty path when ``t`` is unreachable. Heap keys are
+    Returns ``(cost, expanded, path ((L, 2) cells (i, j), start → goal), hp)``; ``cost = inf``
+    and an empty path when ``t`` is unreachable. ``hp`` is the heap, rows ``(f, g, cell)``
+    float64 (a cell index is exact in a float below 2^53; one row per entry keeps an entry in
+    one cache line, where three separate arrays cost three misses per move). Heap keys are
     ``f`` quantised to ``1e-13·h(s)`` (see below), ties going to the larger ``g``.
     """
     gen[0] += 1
