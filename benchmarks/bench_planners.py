@@ -208,7 +208,18 @@ def bench_scaling(repeat: int):
             dt_ref, ref = _timed(lambda cm=cm, s=s, t=t: scipy_astar_cells(cm, s, t))
             dt_ref2, _ = _timed(lambda cm=cm, s=s, t=t: scipy_astar_cells(cm, s, t))
             assert abs(ref.cost - res.cost) <= 1e-9 * res.cost
-            note = f"former scipy A* {1e3 * min(dt_ref, dt_ref2):.0f} ms, same cost"
+            # ALT tables are built by themselves only up to LANDMARK_MAX_CELLS cells; a map
+            # that answers many queries can build them once (Costmap.build_landmarks)
+            t_lm = time.perf_counter()
+            cm.build_landmarks()
+            t_lm = time.perf_counter() - t_lm
+            alt = astar_cells(cm, s, t)
+            assert abs(alt.cost - res.cost) <= 1e-9 * res.cost
+            t_alt = statistics.median(
+                _timed(lambda cm=cm, s=s, t=t: astar_cells(cm, s, t))[0] for _ in range(repeat))
+            note = (f"former scipy A* {1e3 * min(dt_ref, dt_ref2):.0f} ms, same cost; after "
+                    f"build_landmarks() ({t_lm:.1f} s once): {1e3 * t_alt:.1f} ms, "
+                    f"{alt.expanded} settled")
         pts.append((cm.grid.size, res.expanded, t_ours))
         rows.append((label, f"{cm.shape[0]}×{cm.shape[1]} @ {g.resolution:g} m",
                      f"{cm.grid.size / 1e6:.2f} M", f"{build:.2f}", f"{res.cost:.3f}",

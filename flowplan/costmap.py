@@ -1078,9 +1078,27 @@ class Costmap:
         already chosen); for each, the exact costs from it and to it (compiled Dijkstra on the
         graph and its transpose). Built once per costmap on first use.
         """
+        if self.grid.size > LANDMARK_MAX_CELLS:
+            return None
+        return self._compute_landmarks()
+
+    def build_landmarks(self) -> Landmarks | None:
+        """Build the ALT landmark tables now, whatever the map's size, and keep them.
+
+        :attr:`landmarks` builds them by itself only up to :data:`LANDMARK_MAX_CELLS` cells.
+        On a larger map that answers many queries the one-time cost pays: on the nav2
+        warehouse (1.68 M cells) about 10 s and 2 × 108 MB, after which the corner-to-corner
+        query settles 67 k cells in 16 ms instead of 479 k in 170 ms (docs/flowplan.md).
+        Returns the tables (None only for a map without free cells).
+        """
+        if self.__dict__.get("landmarks") is None:
+            self.__dict__["landmarks"] = self._compute_landmarks()  # the cached_property's slot
+        return self.__dict__["landmarks"]
+
+    def _compute_landmarks(self) -> Landmarks | None:
         n = self.grid.size
         comp = self.components.ravel()
-        if n > LANDMARK_MAX_CELLS or LANDMARK_COUNT < 1 or not np.any(comp):
+        if LANDMARK_COUNT < 1 or not np.any(comp):
             return None
         from scipy.sparse import csgraph
 

@@ -412,3 +412,22 @@ def test_ompl_motion_callbacks_equal_the_segment_integrals():
         inside = all(cm.grid.contains(x, y) for x, y in ((a, b), (c, d)))
         if inside:
             assert is_free(a, b, c, d) == segment_is_free(cm, a, b, c, d)
+
+
+def test_build_landmarks_on_a_map_above_the_automatic_limit(monkeypatch):
+    # above LANDMARK_MAX_CELLS the tables are not built by themselves; build_landmarks() makes
+    # them anyway, and A* then finds the same cost settling no more cells
+    import flowplan.costmap as costmap_module
+    from flowplan.planners.astar import astar_cells
+
+    monkeypatch.setattr(costmap_module, "LANDMARK_MAX_CELLS", 10)
+    occ = np.zeros((30, 40), bool)
+    occ[5:25, 20] = True
+    cm = Costmap.from_occupancy(occ, resolution=0.3)
+    assert cm.landmarks is None
+    plain = astar_cells(cm, (15, 2), (15, 37))
+    lm = cm.build_landmarks()
+    assert lm is not None and cm.landmarks is lm and cm.build_landmarks() is lm
+    alt = astar_cells(cm, (15, 2), (15, 37))
+    assert abs(alt.cost - plain.cost) <= 1e-9 * plain.cost
+    assert alt.expanded <= plain.expanded
