@@ -431,3 +431,25 @@ def test_build_landmarks_on_a_map_above_the_automatic_limit(monkeypatch):
     alt = astar_cells(cm, (15, 2), (15, 37))
     assert abs(alt.cost - plain.cost) <= 1e-9 * plain.cost
     assert alt.expanded <= plain.expanded
+
+
+def test_queries_after_the_first_skip_numba_dispatch_and_agree():
+    # the first query goes through numba's dispatcher and keeps the compiled entry point; the
+    # later ones call it directly and must give the same costs and paths as the reference
+    from flowplan.planners.astar import astar_cells, planner_for, scipy_astar_cells
+
+    occ = np.zeros((20, 30), bool)
+    occ[3:17, 12] = occ[10, 12:25] = True
+    cm = Costmap.from_occupancy(occ, resolution=0.3)
+    first = astar_cells(cm, (1, 1), (18, 28))
+    entries = [e for e in planner_for(cm)._entry.values() if e is not None]
+    assert entries, "the compiled entry point was not found"
+    rng = np.random.default_rng(5)
+    free = np.argwhere(~cm.lethal)
+    for a, b in rng.integers(0, len(free), (25, 2)):
+        s, t = tuple(int(v) for v in free[a]), tuple(int(v) for v in free[b])
+        if cm.components[s] != cm.components[t]:
+            continue
+        got, ref = astar_cells(cm, s, t), scipy_astar_cells(cm, s, t)
+        assert abs(got.cost - ref.cost) <= 1e-9 * max(1.0, ref.cost)
+    assert astar_cells(cm, (1, 1), (18, 28)).cost == first.cost

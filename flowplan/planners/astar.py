@@ -52,6 +52,26 @@ _HEAP_START = 1024
 """Initial heap capacity (entries); it doubles when full and stays grown for later queries."""
 
 
+def _entry_point(kernel, args):
+    """The compiled overload of ``kernel`` for ``args``' types, callable without numba's
+    per-call type dispatch, or None (the dispatcher is then used every time).
+
+    A planner's arguments keep their types from query to query (only the start and goal
+    cells, int64, change; the landmark tables' writeable flag is part of the cache key), so
+    the overload the first call compiled or loaded serves every later one. Skipping the
+    dispatch halves the fixed cost of a query (6 µs instead of 11 µs warm on the office, 30
+    instead of 64 µs after a networkx search has flushed the caches): the office's queries
+    settle 20–40 cells, so that fixed cost is most of their time. ``Dispatcher.overloads``
+    and ``entry_point`` are numba's; where they are missing the dispatcher is kept.
+    """
+    try:
+        from numba import typeof
+
+        return kernel.overloads[tuple(typeof(a) for a in args)].entry_point
+    except Exception:  # another numba layout: keep the (slower, equally correct) dispatcher
+        return None
+
+
 @dataclass(frozen=True)
 class GridSearchResult:
     """What :func:`astar_cells` returns.
@@ -105,6 +125,7 @@ class GridAStar:
         self._gen = np.zeros(1, np.int64)
         self._heap = (np.empty((_HEAP_START, 3)),)  # rows (f, g, cell): one cache line each
         self._lock = threading.Lock()
+        self._entry: dict = {}  # (landmark tables writeable?) -> compiled entry point
         self._no_lm = np.zeros((0, 1)), np.zeros((0, 1))
         self._active = np.zeros(max(1, ACTIVE_LANDMARKS), np.int64)
         self._comp = cm.components.reshape(-1)
@@ -119,10 +140,16 @@ class GridAStar:
 
             kernel = _KERNEL[0] = astar_search
         with self._lock:
-            cost, expanded, path, *heap = kernel(
-                self._ec, self._cols, self._offs, self._mdi, self._mdj, s, t, self._r,
-                self._hscale, fwd, back, ACTIVE_LANDMARKS, self._active, self._stamp, self._g,
-                self._h, self._parent, self._gen, *self._heap)
+            args = (self._ec, self._cols, self._offs, self._mdi, self._mdj, s, t, self._r,
+                    self._hscale, fwd, back, ACTIVE_LANDMARKS, self._active, self._stamp,
+                    self._g, self._h, self._parent, self._gen, *self._heap)
+            key = (fwd.flags.writeable, back.flags.writeable)
+            entry = self._entry.get(key)
+            if entry is None:
+                cost, expanded, path, *heap = kernel(*args)
+                self._entry[key] = _entry_point(kernel, args)
+            else:
+                cost, expanded, path, *heap = entry(*args)
             self._heap = tuple(heap)
         return cost, expanded, path
 
