@@ -127,8 +127,9 @@ def save_figure(fig, path: str | os.PathLike, *, dpi: int = 110) -> Path:
 
 
 # ---------------------------------------------------------------------- rerun
-def _save_stream(rec, stream, path: str | os.PathLike) -> Path:
-    """Flush a recording's binary stream into ``path`` atomically (temp file + rename)."""
+def save_rrd_stream(rec, stream, path: str | os.PathLike) -> Path:
+    """Flush a recording's binary stream (``rec.binary_stream()``) into ``path`` atomically
+    (temp file + rename) and disconnect the recording; returns the path."""
     rec.flush()
     data = stream.read()
     rec.disconnect()
@@ -189,7 +190,7 @@ def save_episode_rrd(path: str | os.PathLike, episode, *, application_id: str = 
         fov[episode.fov[k]] = (255, 200, 0, 90)
         rec.log("world/robot/fov", rr.Image(fov, draw_order=-5.0))
         rec.log("camera/rgb", rr.Image(episode.frames[k]))
-    return _save_stream(rec, stream, path)
+    return save_rrd_stream(rec, stream, path)
 
 
 def save_mod_rrd(path: str | os.PathLike, mod: MapOfDynamics, *, frames=None,
@@ -238,4 +239,4 @@ def save_mod_rrd(path: str | os.PathLike, mod: MapOfDynamics, *, frames=None,
         for k, f in enumerate(frames):
             rec.set_time("frame", sequence=k)
             rec.log("clip/rgb", rr.Image(f))
-    return _save_stream(rec, stream, path)
+    return save_rrd_stream(rec, stream, path)

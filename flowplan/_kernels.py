@@ -34,6 +34,24 @@ _SQRT2_M1 = math.sqrt(2.0) - 1.0
 
 
 @_jit
+def _heuristic(i, j, v, t, ti, tj, r, hscale, fwd, back, active, na):  # pragma: no cover
+    """h of cell ``v`` = (i, j) toward ``t`` = (ti, tj): the octile distance [m] times the
+    smallest multiplier, raised by the ``na`` active landmarks' ALT bounds."""
+    a = abs(i - ti)
+    b = abs(j - tj)
+    hv = r * (max(a, b) + _SQRT2_M1 * min(a, b)) * hscale
+    for q in range(na):
+        k = active[q]
+        v1 = fwd[k, t] - fwd[k, v]
+        v2 = back[k, v] - back[k, t]
+        if v1 > hv:
+            hv = v1
+        if v2 > hv:
+            hv = v2
+    return hv
+
+
+@_jit
 def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, active, stamp, g, h,
                  parent, gen, hp):  # pragma: no cover - compiled
     """A* from flat cell ``s`` to ``t`` on the 8-slot edge costs ``ec`` (n·8,) [m].
@@ -81,18 +99,7 @@ def astar_search(ec, cols, offs, mdi, mdj, s, t, r, hscale, fwd, back, nactive, 
 
     # h(s)
     si = s // cols
-    sj = s - si * cols
-    a = abs(si - ti)
-    b = abs(sj - tj)
-    hs = r * (max(a, b) + _SQRT2_M1 * min(a, b)) * hscale
-    for q in range(na):
-        k = active[q]
-        v1 = fwd[k, t] - fwd[k, s]
-        v2 = back[k, s] - back[k, t]
-        if v1 > hs:
-            hs = v1
-        if v2 > hs:
-            hs = v2
+    hs = _heuristic(si, s - si * cols, s, t, ti, tj, r, hscale, fwd, back, active, na)
     # Keys are f in units of 1e-13·h(s): rounding noise (~1e-16·f per move) no longer
     # splits ties, so the larger-g rule decides them. Closed cells are not reopened, so a
     # path of L moves can come out at most ~L units (5e-10 relative at L = 5000) above the
@@ -196,17 +203,8 @@ def _astar_core(ec, cols, offs, mdi, mdj, t, r, hscale, fwd, back, active, na, i
                     continue
                 hv = h[v]
             else:
-                a = abs(ui + mdi[k8] - ti)
-                b = abs(uj + mdj[k8] - tj)
-                hv = r * (max(a, b) + _SQRT2_M1 * min(a, b)) * hscale
-                for q in range(na):
-                    k = active[q]
-                    v1 = fwd[k, t] - fwd[k, v]
-                    v2 = back[k, v] - back[k, t]
-                    if v1 > hv:
-                        hv = v1
-                    if v2 > hv:
-                        hv = v2
+                hv = _heuristic(ui + mdi[k8], uj + mdj[k8], v, t, ti, tj, r, hscale, fwd, back,
+                                active, na)
                 h[v] = hv
             stamp[v] = seen
             g[v] = ng

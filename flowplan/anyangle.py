@@ -73,66 +73,53 @@ def _clear(cm: Costmap, a, b) -> bool:
             and segment_is_free(cm, a[0] - ox, a[1] - oy, b[0] - ox, b[1] - oy))
 
 
-def _one_pass(cm: Costmap, pts: list, prefix: list) -> list:
-    n = len(pts)
+def _shortcut_pass(cm: Costmap, n: int, ends, sub) -> list[int]:
+    """One greedy pass over waypoints ``0..n-1`` anchored at index 0; the kept indices.
+
+    ``ends(i, j)`` (``i < j``) gives the candidate segment's endpoints in the direction of
+    travel, ``sub(i, j)`` the cost of the waypoints it would replace.
+    """
     out = [0]
     i = 0
     while i < n - 1:
         # gallop, then bisect, to the farthest waypoint in sight
         lo, step = i + 1, 1
-        while lo + step < n and _clear(cm, pts[i], pts[lo + step]):
+        while lo + step < n and _clear(cm, *ends(i, lo + step)):
             lo += step
             step *= 2
         hi = min(lo + step, n)  # not in sight (or past the end)
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            if _clear(cm, pts[i], pts[mid]):
+            if _clear(cm, *ends(i, mid)):
                 lo = mid
             else:
                 hi = mid
         j = lo
         while j > i + 1:
-            direct = segment_cost(cm, *pts[i], *pts[j])
-            if direct <= (prefix[j] - prefix[i]) * (1.0 + _ROUND):
+            a, b = ends(i, j)
+            if segment_cost(cm, *a, *b) <= sub(i, j) * (1.0 + _ROUND):
                 break
             j = i + 1 + (j - i - 1) // 2
         out.append(j)
         i = j
-    return [pts[k] for k in out]
+    return out
+
+
+def _one_pass(cm: Costmap, pts: list, prefix: list) -> list:
+    """:func:`_shortcut_pass` anchored at the start."""
+    keep = _shortcut_pass(cm, len(pts), lambda i, j: (pts[i], pts[j]),
+                          lambda i, j: prefix[j] - prefix[i])
+    return [pts[k] for k in keep]
 
 
 def _one_pass_backward(cm: Costmap, rev: list) -> list:
-    """:func:`_one_pass` anchored at the goal: ``rev`` is the path reversed; each candidate
-    segment ``rev[j] → rev[i]`` is costed in the direction of travel."""
+    """:func:`_shortcut_pass` anchored at the goal: ``rev`` is the path reversed; each
+    candidate segment ``rev[j] → rev[i]`` is costed in the direction of travel."""
     n = len(rev)
-    fwd = rev[::-1]
-    prefix_fwd = _prefix_costs(cm, fwd)
-    # cost of travel between reversed indices a < b (travel from rev[b] to rev[a])
-    def sub(a: int, b: int) -> float:
-        return prefix_fwd[n - 1 - a] - prefix_fwd[n - 1 - b]
-
-    out = [0]
-    i = 0
-    while i < n - 1:
-        lo, step = i + 1, 1
-        while lo + step < n and _clear(cm, rev[lo + step], rev[i]):
-            lo += step
-            step *= 2
-        hi = min(lo + step, n)
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if _clear(cm, rev[mid], rev[i]):
-                lo = mid
-            else:
-                hi = mid
-        j = lo
-        while j > i + 1:
-            if segment_cost(cm, *rev[j], *rev[i]) <= sub(i, j) * (1.0 + _ROUND):
-                break
-            j = i + 1 + (j - i - 1) // 2
-        out.append(j)
-        i = j
-    return [rev[k] for k in out]
+    prefix_fwd = _prefix_costs(cm, rev[::-1])
+    keep = _shortcut_pass(cm, n, lambda i, j: (rev[j], rev[i]),
+                          lambda i, j: prefix_fwd[n - 1 - i] - prefix_fwd[n - 1 - j])
+    return [rev[k] for k in keep]
 
 
 def _prefix_costs(cm: Costmap, pts: list) -> list:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from egomod.io import atomic_write
+from egomod.viz import save_rrd_stream
 from flowplan import viz
 from flowplan.closedloop import ROBOT_RADIUS, EpisodeResult, base_costmap
 
@@ -73,10 +73,4 @@ def save_episode_rrd(path: str | os.PathLike, site, result: EpisodeResult,
     rec = rr.RecordingStream(application_id)
     stream = rec.binary_stream()
     log_episode(rec, site, result)
-    rec.flush()
-    data = stream.read()
-    rec.disconnect()
-    out = Path(path)
-    with atomic_write(out) as fh:
-        fh.write(data)
-    return out
+    return save_rrd_stream(rec, stream, path)

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from egomod.io import atomic_write
+from egomod.viz import save_rrd_stream
 from flowplan.costmap import Costmap
 from flowplan.errors import ViewerError
 from flowplan.metrics import Route
@@ -278,12 +279,7 @@ def save_rrd(
         stream = rec.binary_stream()
         rec.send_blueprint(bp)
         log_to_rerun(rec, cm, routes, title=title)
-        rec.flush()
-        data = stream.read()
-        rec.disconnect()
-        out = Path(path)
-        with atomic_write(out) as fh:
-            fh.write(data)
+        out = save_rrd_stream(rec, stream, path)
     if spawn:
         exe = _rerun_executable()
         if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")

@@ -157,18 +157,24 @@ def read_cliff(path: str | os.PathLike) -> CliffMap:
     return cmap
 
 
+def first_outside(xy: np.ndarray, bounds, slack: float) -> int | None:
+    """Index of the first location ``xy`` (n, 2) [m] outside ``bounds`` ``(x_min, y_min,
+    x_max, y_max)`` by more than ``slack`` [m], or None."""
+    out = ((xy[:, 0] < bounds[0] - slack) | (xy[:, 0] > bounds[2] + slack)
+           | (xy[:, 1] < bounds[1] - slack) | (xy[:, 1] > bounds[3] + slack))
+    return int(np.argmax(out)) if np.any(out) else None
+
+
 def _check_bounds(path: Path, cmap: CliffMap) -> None:
     """Refuse locations outside the declared bounds (by more than half a step)."""
     prm = cmap.parameters
     if not all(k in prm and np.isfinite(prm[k]) for k in ("x_min", "x_max", "y_min", "y_max")):
         return
     slack = 0.5 * prm.get("step", 0.0) if np.isfinite(prm.get("step", 0.0)) else 0.0
-    slack += 1e-9
     xy = cmap.mixture.xy
-    out = ((xy[:, 0] < prm["x_min"] - slack) | (xy[:, 0] > prm["x_max"] + slack)
-           | (xy[:, 1] < prm["y_min"] - slack) | (xy[:, 1] > prm["y_max"] + slack))
-    if np.any(out):
-        a = int(np.argmax(out))
+    a = first_outside(xy, (prm["x_min"], prm["y_min"], prm["x_max"], prm["y_max"]),
+                      slack + 1e-9)
+    if a is not None:
         raise ImportFormatError(
             f"{path}: location id {int(cmap.mixture.ids[a])} at ({xy[a, 0]:g}, {xy[a, 1]:g}) m "
             f"is outside the file's own bounds x [{prm['x_min']:g}, {prm['x_max']:g}] "

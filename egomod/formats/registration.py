@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from egomod.errors import ImportFormatError
-from egomod.formats.cliff import CliffMap
+from egomod.formats.cliff import CliffMap, first_outside
 from egomod.formats.histogram_csv import HistogramTable
 from egomod.formats.intensity import IntensityMap
 from egomod.grid import GridSpec
@@ -164,11 +164,8 @@ def cliff_to_mod(
     mx = cmap.mixture
     bounds = (map_grid or grid).bounds
     xy = mx.xy
-    eps = 1e-9
-    out = ((xy[:, 0] < bounds[0] - eps) | (xy[:, 0] > bounds[2] + eps)
-           | (xy[:, 1] < bounds[1] - eps) | (xy[:, 1] > bounds[3] + eps))
-    if np.any(out):
-        a = int(np.argmax(out))
+    a = first_outside(xy, bounds, 1e-9)
+    if a is not None:
         raise ImportFormatError(
             f"{cmap.source or 'CLiFF-map'}: location id {int(mx.ids[a])} at ({xy[a, 0]:g}, "
             f"{xy[a, 1]:g}) m is outside the map (x [{bounds[0]:g}, {bounds[2]:g}] "
