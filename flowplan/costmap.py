@@ -479,7 +479,8 @@ def _inflate_field(fld: np.ndarray, radius_cells: float) -> np.ndarray:
 SMALL_INFLATION_WORK = 2_000_000
 """Cells × disk offsets up to which the flow inflation runs as a numpy offset scan
 (:func:`_inflate_disk_small`) instead of the compiled kernel: a small site (the office: 1,568
-cells) then builds without loading numba's kernel cache (~0.15 s of a cold ``flowplan plan``)."""
+cells) then builds without loading a second kernel from numba's cache (in one profile of a
+cold ``flowplan plan`` the two kernel loads took 0.35 s together)."""
 
 
 def _inflate_disk_small(strength: np.ndarray, radius2: float, n: int) -> np.ndarray:
@@ -1087,8 +1088,8 @@ class Costmap:
 
         :attr:`landmarks` builds them by itself only up to :data:`LANDMARK_MAX_CELLS` cells.
         On a larger map that answers many queries the one-time cost pays: on the nav2
-        warehouse (1.68 M cells) about 10 s and 2 × 108 MB, after which the corner-to-corner
-        query settles 67 k cells in 16 ms instead of 479 k in 170 ms (docs/flowplan.md).
+        warehouse (1.68 M cells) 6–10 s and 2 × 108 MB, after which the corner-to-corner
+        query settles 67 k cells in 15–21 ms instead of 479 k in 170 ms (docs/flowplan.md).
         Returns the tables (None only for a map without free cells).
         """
         if self.__dict__.get("landmarks") is None:
