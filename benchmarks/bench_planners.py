@@ -15,7 +15,7 @@
    warehouse, lower half, 0.015 m) with a synthetic MoD on its grid; build + edge costs wall
    time, peak RSS, and tracemalloc's peak of the build itself. Target ≤ 5 s and ≤ 600 MB.
 4. **Cold start**: ``flowplan plan --start A --goal B`` on the office, wall time of fresh
-   processes with the numba cache warm, and once with an empty ``NUMBA_CACHE_DIR`` (compile).
+   processes, interleaved with ``import flowplan.cli`` and ``import numpy`` alone. Target < 1 s.
 5. **OMPL** on the hospital (``--no-ompl`` skips): cost relative to the A* optimum.
 
 Prints markdown tables and appends them to ``benchmarks/RESULTS.md``.
@@ -31,7 +31,6 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -287,23 +286,31 @@ def bench_build():
             "interpreter and the MoD)", markdown_table(head, rows))
 
 
-def bench_cold_start(runs: int = 3):
+def bench_cold_start(runs: int = 5):
+    """Wall time of fresh ``flowplan plan`` processes, beside two references measured in the
+    same loop: the interpreter importing numpy only, and importing ``flowplan.cli``."""
     cmd = [str(Path(sys.executable).parent / "flowplan"), "plan", "--start", "A", "--goal", "B"]
     if not Path(cmd[0]).exists():
         cmd = [sys.executable, "-m", "flowplan.cli", "plan", "--start", "A", "--goal", "B"]
-    env = dict(os.environ)
-    with tempfile.TemporaryDirectory() as tmp:
-        env_cold = {**env, "NUMBA_CACHE_DIR": tmp}
-        t_compile, _ = _timed(lambda: subprocess.run(cmd, env=env_cold, check=True,
-                                                     capture_output=True, cwd=REPO))
-    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=REPO)  # fill the cache
-    warm = [_timed(lambda: subprocess.run(cmd, env=env, check=True, capture_output=True,
-                                          cwd=REPO))[0] for _ in range(runs)]
-    head = ("what", "wall [s]")
-    rows = [(f"`flowplan plan --start A --goal B` (office), numba cache warm, median of {runs}",
-             f"{statistics.median(warm):.2f}"),
-            ("the same with an empty NUMBA_CACHE_DIR (kernels compiled)", f"{t_compile:.2f}")]
-    return "cold start of the CLI (fresh processes)", markdown_table(head, rows)
+    refs = {"numpy": [sys.executable, "-c", "import numpy"],
+            "cli": [sys.executable, "-c", "import flowplan.cli"]}
+    subprocess.run(cmd, check=True, capture_output=True, cwd=REPO)  # warm the file cache
+    times: dict[str, list[float]] = {"plan": [], "numpy": [], "cli": []}
+    for _ in range(runs):
+        for key, c in (("plan", cmd), *refs.items()):
+            times[key].append(_timed(lambda c=c: subprocess.run(c, check=True,
+                                                                capture_output=True,
+                                                                cwd=REPO))[0])
+
+    def cell(key):
+        t = times[key]
+        return f"{statistics.median(t):.2f} (min {min(t):.2f}, max {max(t):.2f})"
+
+    head = ("what", f"wall [s], median of {runs} (min, max)")
+    rows = [("`flowplan plan --start A --goal B` (office), target < 1 s", cell("plan")),
+            ("`python -c \"import flowplan.cli\"`", cell("cli")),
+            ("`python -c \"import numpy\"` (the interpreter's floor)", cell("numpy"))]
+    return "cold start of the CLI (fresh processes, interleaved)", markdown_table(head, rows)
 
 
 def bench_ompl(cm: Costmap, budget: float, seed: int):

@@ -466,42 +466,11 @@ def _inflate_field(fld: np.ndarray, radius_cells: float) -> np.ndarray:
         return fld
     strength = fld[..., 0] - 1.0 + np.hypot(fld[..., 1], fld[..., 2])
     radius2 = radius_cells * radius_cells + 1e-9
-    if strength.size * (2 * n + 1) ** 2 <= SMALL_INFLATION_WORK:
-        src = _inflate_disk_small(strength, radius2, n)
-    else:
-        from flowplan._kernels import inflate_disk
+    from flowplan._kernels import inflate_disk
 
-        src = inflate_disk(np.ascontiguousarray(strength), radius2, n)
+    src = inflate_disk(strength, radius2, n)
     del strength
     return fld.reshape(-1, 3)[src.reshape(-1)].reshape(fld.shape)
-
-
-SMALL_INFLATION_WORK = 2_000_000
-"""Cells × disk offsets up to which the flow inflation runs as a numpy offset scan
-(:func:`_inflate_disk_small`) instead of the compiled kernel: a small site (the office: 1,568
-cells) then builds without loading a second kernel from numba's cache (in one profile of a
-cold ``flowplan plan`` the two kernel loads took 0.35 s together)."""
-
-
-def _inflate_disk_small(strength: np.ndarray, radius2: float, n: int) -> np.ndarray:
-    """:func:`flowplan._kernels.inflate_disk` as a numpy scan over the disk's offsets in
-    ``(di, dj)`` order, replacing only on strictly stronger: the same rule, the same result
-    (tested), ``O(cells · n²)``. Returns the flat source index (rows, cols) int64."""
-    rows, cols = strength.shape
-    pad = np.full((rows + 2 * n, cols + 2 * n), -np.inf)
-    pad[n:n + rows, n:n + cols] = strength
-    idx = np.full(pad.shape, -1, np.int64)
-    idx[n:n + rows, n:n + cols] = np.arange(rows * cols).reshape(rows, cols)
-    best = strength.copy()
-    src = idx[n:n + rows, n:n + cols].copy()
-    for di in range(-n, n + 1):
-        for dj in range(-n, n + 1):
-            if (di or dj) and di * di + dj * dj <= radius2:
-                s = pad[n + di:n + di + rows, n + dj:n + dj + cols]
-                better = s > best
-                best[better] = s[better]
-                src[better] = idx[n + di:n + di + rows, n + dj:n + dj + cols][better]
-    return src
 
 
 def _fit_mod(mod: MapOfDynamics, grid: GridSpec) -> MapOfDynamics:

@@ -260,7 +260,7 @@ def test_ties_go_to_the_larger_g():
     assert res.expanded == len(res.cells)
 
 
-def test_the_workspace_is_reused_across_many_queries_with_identical_results(monkeypatch):
+def test_the_workspace_is_reused_across_many_queries_with_identical_results():
     import flowplan.planners.astar as astar
 
     rng = np.random.default_rng(3)
@@ -276,7 +276,6 @@ def test_the_workspace_is_reused_across_many_queries_with_identical_results(monk
     assert astar.planner_for(cm) is shared  # one workspace per costmap
     first = [astar_cells(cm, s, t) for s, t in pairs]
     again = [astar_cells(cm, s, t) for s, t in pairs[::-1]][::-1]
-    monkeypatch.setattr(astar, "_HEAP_START", 1)  # a fresh workspace whose heap must grow
     for (s, t), a, b in zip(pairs, first, again, strict=True):
         fresh = astar.GridAStar(cm).search(s, t)
         assert a.cost == b.cost == fresh.cost
@@ -284,11 +283,11 @@ def test_the_workspace_is_reused_across_many_queries_with_identical_results(monk
         np.testing.assert_array_equal(a.cells, fresh.cells)
         np.testing.assert_array_equal(b.cells, fresh.cells)
     # the int32 generation stamps wrap around without a stale cell counting as touched
-    shared._gen[0] = 2**30 - 2
+    shared._ws.generation = 2**30 - 2
     for (s, t), a in zip(pairs[:6], first[:6], strict=True):
         b = astar_cells(cm, s, t)
         assert b.cost == a.cost and b.expanded == a.expanded
-    assert shared._gen[0] < 10
+    assert shared._ws.generation < 10
 
 
 def test_the_kernel_reports_an_unreachable_goal_and_start_equals_goal():
@@ -433,17 +432,16 @@ def test_build_landmarks_on_a_map_above_the_automatic_limit(monkeypatch):
     assert alt.expanded <= plain.expanded
 
 
-def test_queries_after_the_first_skip_numba_dispatch_and_agree():
-    # the first query goes through numba's dispatcher and keeps the compiled entry point; the
-    # later ones call it directly and must give the same costs and paths as the reference
-    from flowplan.planners.astar import astar_cells, planner_for, scipy_astar_cells
+def test_one_workspace_answers_many_queries_as_the_reference():
+    # the C workspace keeps its per-cell state across queries (generation stamps, no reset):
+    # interleaved queries on one planner must agree with the scipy reference and with
+    # themselves when repeated
+    from flowplan.planners.astar import astar_cells, scipy_astar_cells
 
     occ = np.zeros((20, 30), bool)
     occ[3:17, 12] = occ[10, 12:25] = True
     cm = Costmap.from_occupancy(occ, resolution=0.3)
     first = astar_cells(cm, (1, 1), (18, 28))
-    entries = [e for e in planner_for(cm)._entry.values() if e is not None]
-    assert entries, "the compiled entry point was not found"
     rng = np.random.default_rng(5)
     free = np.argwhere(~cm.lethal)
     for a, b in rng.integers(0, len(free), (25, 2)):
@@ -452,4 +450,45 @@ def test_queries_after_the_first_skip_numba_dispatch_and_agree():
             continue
         got, ref = astar_cells(cm, s, t), scipy_astar_cells(cm, s, t)
         assert abs(got.cost - ref.cost) <= 1e-9 * max(1.0, ref.cost)
-    assert astar_cells(cm, (1, 1), (18, 28)).cost == first.cost
+    again = astar_cells(cm, (1, 1), (18, 28))
+    assert again.cost == first.cost and np.array_equal(again.cells, first.cells)
+    assert again.expanded == first.expanded
+
+
+def test_workspace_refuses_bad_arguments():
+    # the C entry point checks what it is given rather than reading out of bounds
+    from flowplan._kernels import Workspace
+    from flowplan.costmap import MOVE_DI, MOVE_DJ
+
+    rows, cols = 2, 3
+    ec = np.ones((rows, cols, 8))
+    with pytest.raises(ValueError, match=r"move \(1, -1\) from cell \(0, 0\) leaves the grid"):
+        Workspace(ec.reshape(-1), rows, cols, 1.0, 1.0, MOVE_DI, MOVE_DJ)
+    for k in range(8):  # the moves that leave the grid cost inf, as a costmap's do
+        ii, jj = np.arange(rows)[:, None] + MOVE_DI[k], np.arange(cols)[None, :] + MOVE_DJ[k]
+        ec[..., k][(ii < 0) | (ii >= rows) | (jj < 0) | (jj >= cols)] = np.inf
+    ec = ec.reshape(-1)
+    with pytest.raises(ValueError, match="48 entries"):
+        Workspace(np.ones(5 * 8), 2, 3, 1.0, 1.0, MOVE_DI, MOVE_DJ)
+    with pytest.raises(ValueError, match="8 moves"):
+        Workspace(ec, 2, 3, 1.0, 1.0, MOVE_DI[:7], MOVE_DJ)
+    ws = Workspace(ec, 2, 3, 1.0, 1.0, MOVE_DI, MOVE_DJ)
+    none = np.zeros((0, 1))
+    with pytest.raises(IndexError, match="outside the grid"):
+        ws.search(0, 6, none, none, 3)
+    with pytest.raises(ValueError, match="columns"):
+        ws.search(0, 5, np.zeros((1, 4)), np.zeros((1, 4)), 3)
+    cost, settled, path = ws.search(0, 5, none, none, 3)  # (0, 0) -> (1, 2), unit edge costs
+    assert cost == 2.0 and np.frombuffer(path, np.int64).reshape(-1, 2)[-1].tolist() == [1, 2]
+
+
+def test_unbuilt_extension_is_one_line(monkeypatch):
+    # a checkout that never ran `pip install -e .` has no compiled module: say how to build it
+    import sys
+
+    from flowplan._kernels import KernelsNotBuiltError, load
+
+    monkeypatch.setitem(sys.modules, "flowplan._gridsearch", None)
+    with pytest.raises(KernelsNotBuiltError, match="pip install -e") as err:
+        load()
+    assert "\n" not in str(err.value)

@@ -325,11 +325,30 @@ def test_path_cost_and_freedom_of_polylines():
     assert not path_is_free(cm, [(0.5, 0.5), (0.5, 3.5)])  # leaves the map
 
 
-def test_small_map_inflation_scan_equals_the_compiled_kernel():
-    # the numpy offset scan (small sites, no kernel load) and the compiled sliding-window kernel
-    # must pick the same source cell everywhere, ties included (integer strengths make many)
+def _inflate_disk_scan(strength: np.ndarray, radius2: float, n: int) -> np.ndarray:
+    """The rule of the compiled inflation, as a plain scan over the disk's offsets in (di, dj)
+    order, replacing only on strictly stronger: the reference of the test below."""
+    rows, cols = strength.shape
+    pad = np.full((rows + 2 * n, cols + 2 * n), -np.inf)
+    pad[n:n + rows, n:n + cols] = strength
+    idx = np.full(pad.shape, -1, np.int64)
+    idx[n:n + rows, n:n + cols] = np.arange(rows * cols).reshape(rows, cols)
+    best = strength.copy()
+    src = idx[n:n + rows, n:n + cols].copy()
+    for di in range(-n, n + 1):
+        for dj in range(-n, n + 1):
+            if (di or dj) and di * di + dj * dj <= radius2:
+                s = pad[n + di:n + di + rows, n + dj:n + dj + cols]
+                better = s > best
+                best[better] = s[better]
+                src[better] = idx[n + di:n + di + rows, n + dj:n + dj + cols][better]
+    return src
+
+
+def test_compiled_inflation_equals_the_offset_scan():
+    # the compiled sliding-window kernel must pick the same source cell as the plain scan
+    # everywhere, ties included (integer strengths make many)
     from flowplan._kernels import inflate_disk
-    from flowplan.costmap import _inflate_disk_small
 
     rng = np.random.default_rng(3)
     for _ in range(60):
@@ -337,4 +356,4 @@ def test_small_map_inflation_scan_equals_the_compiled_kernel():
         strength = rng.integers(0, 4, (rows, cols)).astype(float)
         radius = float(rng.uniform(1.0, 4.0))
         n, r2 = int(np.floor(radius + 1e-9)), radius * radius + 1e-9
-        assert np.array_equal(_inflate_disk_small(strength, r2, n), inflate_disk(strength, r2, n))
+        assert np.array_equal(_inflate_disk_scan(strength, r2, n), inflate_disk(strength, r2, n))

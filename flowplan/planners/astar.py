@@ -2,11 +2,14 @@
 
 How it is fast
 --------------
-A compiled (numba, :mod:`flowplan._kernels`) goal-directed A* on the costmap's own edge
-costs (:attr:`~flowplan.costmap.Costmap.edge_costs`, 8 slots per cell, ``inf`` = no move):
+A compiled (C, ``flowplan/_gridsearch.c`` via :mod:`flowplan._kernels`) goal-directed A*
+on the costmap's own edge costs (:attr:`~flowplan.costmap.Costmap.edge_costs`, 8 slots per
+cell, ``inf`` = no move):
 
-* a binary heap of ``(f, g, cell)`` with lazy deletion, ordered by ``f = g + h`` and, on
-  equal ``f``, by the *larger* ``g`` (deeper nodes first: fewer nodes on plateaus);
+* an open list of ``(f, g, cell)`` with lazy deletion, ordered by ``f = g + h`` and, on
+  equal ``f``, by the *larger* ``g`` (deeper nodes first: fewer nodes on plateaus): a radix
+  heap on ``f`` quantised to ``1e-13·h(start)`` (the keys of a consistent heuristic never
+  decrease), its lowest bucket sorted by ``g``;
 * the search stops when the goal is popped;
 * the heuristic is evaluated only on the cells the search touches: the octile distance times
   the costmap's smallest multiplier (``m_min ≥ 1``; every move costs at least
@@ -36,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import csgraph
 
+from flowplan._kernels import Workspace
 from flowplan.costmap import ACTIVE_LANDMARKS, MOVE_DI, MOVE_DJ, Costmap
 from flowplan.errors import NoPathError
 
@@ -44,33 +48,6 @@ __all__ = ["GridAStar", "GridSearchResult", "astar_cells", "planner_for", "scipy
 _INITIAL_LIMIT_FRACTION = 0.1
 _LIMIT_GROWTH = 2.0
 """First limit on the reduced goal distance, as a fraction of ``h(start)`` (reference only)."""
-
-_KERNEL: list = [None]
-"""The compiled search, :func:`flowplan._kernels.astar_search`, once imported."""
-
-_HEAP_START = 1024
-"""Initial heap capacity (entries); it doubles when full and stays grown for later queries."""
-
-
-def _entry_point(kernel, args):
-    """The compiled overload of ``kernel`` for ``args``' types, callable without numba's
-    per-call type dispatch, or None (the dispatcher is then used every time).
-
-    A planner's arguments keep their types from query to query (only the start and goal
-    cells, int64, change; the landmark tables' writeable flag is part of the cache key), so
-    the overload the first call compiled or loaded serves every later one. Skipping the
-    dispatch halves the fixed cost of a query (6 µs instead of 11 µs warm on the office, 30
-    instead of 64 µs after a networkx search has flushed the caches): the office's queries
-    settle 20–40 cells, so that fixed cost is most of their time. ``Dispatcher.overloads``
-    and ``entry_point`` are numba's; where they are missing the dispatcher is kept.
-    """
-    try:
-        from numba import typeof
-
-        return kernel.overloads[tuple(typeof(a) for a in args)].entry_point
-    except Exception:  # another numba layout: keep the (slower, equally correct) dispatcher
-        return None
-
 
 @dataclass(frozen=True)
 class GridSearchResult:
@@ -97,9 +74,10 @@ class GridSearchResult:
 class GridAStar:
     """A* on one costmap, with a workspace reused by every query.
 
-    Holds ``4 + 8 + 8 + 4 = 24`` bytes per cell (stamp int32, g and h float64, parent int32)
-    plus a heap that grows with the largest search so far. Queries on one instance are
-    serialised by a lock (the workspace is shared), so it may be used from several threads.
+    Holds 28 bytes per cell (stamp int32; g, h float64 and parent int32, padded to 24) plus
+    an open list that grows with the largest search so far, all in C. Queries on one instance
+    are serialised by a lock (the workspace is shared), so it may be used from several
+    threads; the search itself runs without the GIL.
 
     Parameters
     ----------
@@ -111,47 +89,26 @@ class GridAStar:
         rows, cols = cm.shape
         n = rows * cols
         self.cm = cm
+        # kept referenced here: the C workspace reads this buffer in every query
         self._ec = np.ascontiguousarray(cm.edge_costs, dtype=np.float64).reshape(-1)
-        self._offs = (MOVE_DI * cols + MOVE_DJ).astype(np.int64)
-        self._mdi, self._mdj = MOVE_DI.astype(np.int64), MOVE_DJ.astype(np.int64)
         # The smallest multiplier over every heading: min(a0 - |(a_c, a_s)|), at least 1;
         # above 1 shaved by 1e-14 so that rounding never makes the heuristic overestimate.
         m = cm.min_multiplier
         self._hscale = 1.0 if m <= 1.0 else m * (1.0 - 1e-14)
-        self._stamp = np.zeros(n, np.int32)
-        self._g = np.empty(n, np.float64)
-        self._h = np.empty(n, np.float64)
-        self._parent = np.empty(n, np.int32)
-        self._gen = np.zeros(1, np.int64)
-        self._heap = (np.empty((_HEAP_START, 3)),)  # rows (f, g, cell): one cache line each
+        self._ws = Workspace(self._ec, rows, cols, float(cm.grid.resolution), self._hscale,
+                             MOVE_DI, MOVE_DJ)
         self._lock = threading.Lock()
-        self._entry: dict = {}  # (landmark tables writeable?) -> compiled entry point
         self._no_lm = np.zeros((0, 1)), np.zeros((0, 1))
-        self._active = np.zeros(max(1, ACTIVE_LANDMARKS), np.int64)
         self._comp = cm.components.reshape(-1)
         self._cols = cols
-        self._r = float(cm.grid.resolution)
-        self._run(0, 0, *self._no_lm)  # load (or compile) the kernel now, not in a query
+        self._n = n
 
     def _run(self, s: int, t: int, fwd, back):
-        kernel = _KERNEL[0]
-        if kernel is None:  # numba is imported on the first search, not with flowplan
-            from flowplan._kernels import astar_search
-
-            kernel = _KERNEL[0] = astar_search
+        """``(cost, settled, path (L, 2) int64)`` of the compiled search from flat ``s`` to
+        ``t``; ``fwd``/``back`` the landmark tables, (L, n) float64 (L = 0: none)."""
         with self._lock:
-            args = (self._ec, self._cols, self._offs, self._mdi, self._mdj, s, t, self._r,
-                    self._hscale, fwd, back, ACTIVE_LANDMARKS, self._active, self._stamp,
-                    self._g, self._h, self._parent, self._gen, *self._heap)
-            key = (fwd.flags.writeable, back.flags.writeable)
-            entry = self._entry.get(key)
-            if entry is None:
-                cost, expanded, path, *heap = kernel(*args)
-                self._entry[key] = _entry_point(kernel, args)
-            else:
-                cost, expanded, path, *heap = entry(*args)
-            self._heap = tuple(heap)
-        return cost, expanded, path
+            cost, expanded, path = self._ws.search(s, t, fwd, back, ACTIVE_LANDMARKS)
+        return cost, expanded, np.frombuffer(path, np.int64).reshape(-1, 2)
 
     def search(self, start: tuple[int, int], goal: tuple[int, int], *,
                landmarks: bool = True) -> GridSearchResult:
