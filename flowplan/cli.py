@@ -271,7 +271,7 @@ def predict_from_clip(map_arg, clip: Path, checkpoint: Path | None):
 def _collect_ompl() -> None:
     """Collect garbage so that no OMPL object outlives the planning (nanobind prints "leaked"
     lines at exit otherwise); skipped when OMPL was never imported (a collection costs ~0.1 s
-    of a cold ``flowplan plan`` with numba loaded)."""
+    of a cold ``flowplan plan``, measured with numba loaded)."""
     if "ompl" in sys.modules:
         gc.collect()
 
