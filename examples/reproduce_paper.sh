@@ -6,6 +6,7 @@
 #   preset) for the 10 s and the 20 s horizon -> evaluate on the 20 held-out test scenes ->
 #   tables in benchmarks/results/hospital/.
 # Usage: bash examples/reproduce_paper.sh [WORK_DIR]   (default: runs/reproduce)
+#   RESULTS=DIR writes the tables there instead of benchmarks/results/hospital.
 # Coarser than the paper, to fit ~60 min on 2 cores: 60 clips per scene every 3 s, EPOCHS=2
 # epochs per horizon (the paper: 50); EPOCHS, LR, SCENES override. Estimated from its parts
 # (not yet run end to end): simulate ~10 min (589 s measured), train 14-20 min per horizon
@@ -18,6 +19,7 @@ work="${1:-runs/reproduce}"
 epochs="${EPOCHS:-2}"
 lr="${LR:-2e-3}"
 scenes="${SCENES:-200}"
+results="${RESULTS:-benchmarks/results/hospital}"
 mkdir -p "$work"
 timings="$work/timings.txt"
 : > "$timings"
@@ -37,6 +39,6 @@ for h in 10 20; do
 done
 step evaluate egomod evaluate --data "$work/data" \
   --checkpoint "10=$work/train_10s/best.pt" --checkpoint "20=$work/train_20s/best.pt" \
-  --out benchmarks/results/hospital
+  --out "$results"
 echo "total $(( $(date +%s) - t_all )) s" | tee -a "$timings"
-cp "$timings" benchmarks/results/hospital/timings.txt
+cp "$timings" "$results/timings.txt"

@@ -78,6 +78,7 @@ typedef struct {
     Bucket bucket[NBUCKETS];
     uint64_t mask; /* bit k set: bucket k (k >= 1) is not empty */
     uint64_t last; /* the key popped last (the radix heap's reference) */
+    int busy;      /* a search is running (the GIL is released meanwhile) */
 } Workspace;
 
 /* The heuristic of cell v = (i, j) toward t = (ti, tj): octile distance [m] times the smallest
@@ -503,6 +504,12 @@ static PyObject *Workspace_search(Workspace *self, PyObject *const *args, Py_ssi
                      self->n);
         return NULL;
     }
+    if (self->busy) { /* another thread is in this workspace: its state is not shared */
+        PyErr_SetString(PyExc_RuntimeError,
+                         "Workspace.search called while another search runs on it (use one "
+                         "workspace per thread, or a lock)");
+        return NULL;
+    }
     Py_buffer fv, bv;
     Py_ssize_t nf, nb;
     if (get_table(args[2], &fv, self->n, &nf, "fwd") < 0) return NULL;
@@ -518,10 +525,12 @@ static PyObject *Workspace_search(Workspace *self, PyObject *const *args, Py_ssi
     }
     int64_t expanded = 0;
     int state;
+    self->busy = 1; /* set and cleared with the GIL held */
     Py_BEGIN_ALLOW_THREADS
     state = run_search(self, (int64_t)s, (int64_t)t, (const double *)fv.buf,
                        (const double *)bv.buf, nf, nactive, &expanded);
     Py_END_ALLOW_THREADS
+    self->busy = 0;
     PyBuffer_Release(&fv);
     PyBuffer_Release(&bv);
     if (state < 0) return PyErr_NoMemory();
