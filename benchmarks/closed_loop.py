@@ -54,7 +54,8 @@ def _init(parent: int) -> None:
     torch.set_num_threads(1)  # one core per worker: the workers are the parallelism
 
 
-def _job(site_name: str, scene_name: str, text: str, errand, seed: int, sources, replan_s):
+def _job(site_name: str, scene_name: str, text: str, errand, seed: int, sources, replan_s,
+         weights=None):
     from egomod.maps import Site
     from flowplan.closedloop import Errand, reference_run, run_episode, scene_from_text
 
@@ -66,7 +67,7 @@ def _job(site_name: str, scene_name: str, text: str, errand, seed: int, sources,
     rows = [{"source_wall_s": time.perf_counter() - t, "mod_source": "(reference)"}]
     for src in sources:
         r = run_episode(site, scene, Errand(*errand), src, seed=seed, max_time_s=max_time,
-                        replan_s=replan_s, reference=ref)
+                        replan_s=replan_s, reference=ref, weights=weights)
         rows.append({**r.summary, "errand": f"{errand[0]}->{errand[1]}",
                      "source_wall_s": r.wall_s})
     return rows
@@ -126,6 +127,10 @@ def markdown(summary: dict, meta: dict) -> str:
         f"{meta['workers']} workers on a 2-core machine shared with other jobs.",
         "",
         f"Scenes: {meta['scenes']}. Seeds: scene k runs with seed k.",
+        "",
+        "Flow-layer weights of every MoD source: "
+        + (", ".join(f"{k} {v:g}" for k, v in meta["weights"].items())
+           if "weights" in meta else "PREDICTION_WEIGHTS (not recorded)") + ".",
         "",
         "Means ± 95 % CI (1.96·s/√n) over all episodes; time to goal over the successful "
         "ones.",
@@ -285,6 +290,11 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--replan", type=float, default=DEFAULT_REPLAN_S)
     p.add_argument("--sources", nargs="+", default=list(MOD_SOURCES), choices=MOD_SOURCES)
+    p.add_argument("--w-flow", type=float, default=None, metavar="W",
+                   help="the flow layer's w_flow for every MoD source (default: "
+                        "PREDICTION_WEIGHTS', 0.25): the weight study")
+    p.add_argument("--w-up", type=float, default=None, metavar="W",
+                   help="the flow layer's w_up (default: PREDICTION_WEIGHTS', 4.0)")
     p.add_argument("--out", type=Path, default=OUT)
     p.add_argument("--replot", action="store_true",
                    help="only redraw the PNG from <out>/closed_loop.json")
@@ -292,6 +302,12 @@ def main(argv=None) -> int:
     if args.replot:
         return _rewrite(args.out)
     sources = list(dict.fromkeys(["none", *args.sources]))
+    from dataclasses import replace
+
+    from flowplan.costmap import PREDICTION_WEIGHTS
+
+    changes = {k: v for k, v in (("w_flow", args.w_flow), ("w_up", args.w_up)) if v is not None}
+    weights = replace(PREDICTION_WEIGHTS, **changes)  # validated by CostWeights
     jobs = []
     scenes_note = []
     for site_name, n in (("office", args.office_scenes), ("hospital", args.hospital_scenes)):
@@ -304,7 +320,8 @@ def main(argv=None) -> int:
                            + ", ".join(f"{a}→{b}" for a, b in ERRANDS[site_name]))
         for k, g in enumerate(fam):
             for errand in ERRANDS[site_name]:
-                jobs.append((site_name, g.name, g.text, errand, k, sources, args.replan))
+                jobs.append((site_name, g.name, g.text, errand, k, sources, args.replan,
+                             weights))
     t0 = time.perf_counter()
     rows: list[dict] = []
     pool = ProcessPoolExecutor(max_workers=args.workers, initializer=_init,
@@ -336,6 +353,8 @@ def main(argv=None) -> int:
         "cpu_s_per_episode": {k: float(np.mean(v)) for k, v in walls.items()},
         "scenes": "; ".join(scenes_note),
         "replan_s": args.replan,
+        "weights": {"w_flow": weights.w_flow, "w_up": weights.w_up, "w_ent": weights.w_ent,
+                    "kappa_full": weights.kappa_full, "kappa_zero": weights.kappa_zero},
         "max_time_s": MAX_TIME,
     }
     out = args.out

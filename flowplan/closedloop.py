@@ -604,6 +604,7 @@ def run_episode(
     mean_mod=None,
     checkpoint=None,
     reference: Reference | None = None,
+    weights: CostWeights | None = None,
 ) -> EpisodeResult:
     """Drive one errand through the crowd of ``scene`` (see the module doc).
 
@@ -634,6 +635,10 @@ def run_episode(
         ``egomod*``: the EgoMoD checkpoint (default ``<site>/egomod_world_10s.pt``).
     reference
         The run without the robot (:func:`reference_run`), to share it between sources.
+    weights
+        The flow layer's weights for every MoD source but ``none`` (default
+        :data:`~flowplan.costmap.PREDICTION_WEIGHTS`); the benchmark's weight study varies
+        them.
 
     Raises
     ------
@@ -647,6 +652,10 @@ def run_episode(
 
     wall0 = time.perf_counter()
     check_options(mod_source, planner, replan_s, max_time_s, seed)
+    if weights is None:
+        weights = PREDICTION_WEIGHTS
+    elif not isinstance(weights, CostWeights):
+        raise InvalidArgumentError(f"weights must be CostWeights, got {type(weights).__name__}")
     site = site if isinstance(site, Site) else Site.load(site)
     scene = resolve_scene(site, scene)
     cm_none = base_costmap(site)
@@ -699,9 +708,9 @@ def run_episode(
 
     if mod_source == "ground-truth":
         gt = ground_truth_mod(reference.data, t0, gt_window_s, site.occupancy.grid)
-        replan(gt, PREDICTION_WEIGHTS, t0)
+        replan(gt, weights, t0)
     elif mod_source == "mean":
-        replan(mean_mod, PREDICTION_WEIGHTS, t0)
+        replan(mean_mod, weights, t0)
     else:
         plans.append((t0, np.asarray(first.path_xy), None))
     path0 = plans[-1][1]
@@ -726,7 +735,7 @@ def run_episode(
                     seed=int(seed) * 1000 + n_pred, frames=predictor.frames)
                 mod = predictor.predict(None, pose, frame_poses=fposes, ego=ego)
                 n_pred += 1
-                replan(mod, PREDICTION_WEIGHTS, sim.t)
+                replan(mod, weights, sim.t)
                 next_predict = (sim.t + replan_s if mod_source == "egomod-replan"
                                 else math.inf)
             sim.control_robot()
@@ -771,6 +780,10 @@ def run_episode(
         if len(plans[0][1]) > 1 else 0.0,
         "robot_radius_m": ROBOT_RADIUS,
         "robot_speed_mps": ROBOT_SPEED,
+        # the flow layer's weights this episode planned with (none: unused)
+        "w_flow": weights.w_flow,
+        "w_up": weights.w_up,
+        "w_ent": weights.w_ent,
     }
     for k, v in summary.items():
         if isinstance(v, float) and not math.isfinite(v):

@@ -16,6 +16,7 @@ from flowplan.closedloop import (
     run_episode,
 )
 from flowplan.closedloop_metrics import episode_metrics
+from flowplan.errors import InvalidArgumentError
 
 DT = 0.1
 
@@ -150,6 +151,26 @@ def test_tiny_episode_end_to_end_is_deterministic():
     assert len(a.robot) == 31  # 10 Hz over [t0, t0 + 3 s]
     assert 0 < s["path_length_m"] <= 0.8 * 3.0 + 0.1  # never faster than 0.8 m/s
     assert a.robot[0, 0] == pytest.approx(a.plans[0][0])
+
+
+def test_weights_reach_the_planner_and_the_summary():
+    # the weight study's knob: with every flow weight 0 the ground-truth MoD costs nothing
+    # extra, so the robot's first path is the shortest path (none's); with the default
+    # weights it is another one on this errand
+    from flowplan.costmap import CostWeights
+
+    kw = {"seed": 1, "max_time_s": 1.0}
+    none = run_episode("office", "office_sparse", Errand("A", "B"), "none", **kw)
+    gt = run_episode("office", "office_sparse", Errand("A", "B"), "ground-truth", **kw)
+    flat = run_episode("office", "office_sparse", Errand("A", "B"), "ground-truth",
+                       weights=CostWeights(w_flow=0.0, w_up=0.0, w_ent=0.0), **kw)
+    np.testing.assert_array_equal(flat.plans[0][1], none.plans[0][1])
+    p_gt, p_none = gt.plans[0][1], none.plans[0][1]
+    assert p_gt.shape != p_none.shape or not np.array_equal(p_gt, p_none)
+    assert (flat.summary["w_up"], gt.summary["w_up"]) == (0.0, 4.0)
+    with pytest.raises(InvalidArgumentError, match="weights must be CostWeights"):
+        run_episode("office", "office_sparse", Errand("A", "B"), "ground-truth",
+                    weights={"w_up": 1.0}, **kw)
 
 
 def test_the_robot_follows_the_grid_path():
