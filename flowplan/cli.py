@@ -152,6 +152,9 @@ def _drive_args(sp) -> None:
                     help="mean: the Mean-MoD file (default <site>/mod_mean.npz)")
     sp.add_argument("--checkpoint", type=Path, metavar="CK.pt",
                     help=f"egomod*: the EgoMoD checkpoint (default <site>/{DEFAULT_CHECKPOINT})")
+    sp.add_argument("--weights", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="cost weights of every MoD source but none, over PREDICTION_WEIGHTS "
+                         "(e.g. w_flow=2); keys: " + ", ".join(CostWeights.known_keys()))
     sp.add_argument("--json", action="store_true", help="print the episode as one JSON object")
     sp.add_argument("--rerun", type=Path, metavar="OUT.rrd",
                     help="write a rerun recording of the episode (timeline: simulation time)")
@@ -394,6 +397,7 @@ def _cmd_drive(args) -> int:
     from flowplan.closedloop import Errand, check_options, run_episode
 
     check_options(args.mod_source, args.planner, args.replan, args.max_time, args.seed)
+    weights = _parse_weights(args.weights, base=PREDICTION_WEIGHTS)
     from egomod.maps import Site
 
     site = Site.load(args.site)
@@ -401,7 +405,7 @@ def _cmd_drive(args) -> int:
                     _parse_point(args.goal, "--goal", site.places))
     res = run_episode(site, args.scene, errand, args.mod_source, seed=args.seed,
                       planner=args.planner, replan_s=args.replan, max_time_s=args.max_time,
-                      mean_mod=args.mean_mod, checkpoint=args.checkpoint)
+                      mean_mod=args.mean_mod, checkpoint=args.checkpoint, weights=weights)
     gc.collect()
     if args.rerun is not None:
         from flowplan.closedloop_viz import save_episode_rrd

@@ -317,6 +317,10 @@ CASES = [
      "--max-time"),
     ("drive-replan", "flowplan", ["drive", "--scene", "office_dense", "--replan", "nan"],
      "--replan"),
+    ("drive-weight-key", "flowplan", ["drive", "--scene", "office_dense", "--weights",
+                                      "w_flw=2"], "'w_flw'"),
+    ("drive-weight-value", "flowplan", ["drive", "--scene", "office_dense", "--weights",
+                                        "w_flow=abc"], "'abc'"),
     # egomod mod import (external MoD files)
     *[(f"import-{name}", "egomod", ["mod", "import", "--cliff", f"{{bad}}/cliff_{name}.xml",
                                     "--map", "{repo}/data/examples/loop_map.yaml",
