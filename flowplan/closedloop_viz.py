@@ -3,6 +3,11 @@
 Timeline ``sim_time`` (seconds of simulation time): the map (static), the crowd and the robot
 at every recorded frame (10 Hz), the robot's trail, every (re)planned path and the MoD it was
 planned on (flow image and direction arrows), replaced at each replan.
+
+The recording carries its blueprint (:func:`blueprint`): one top-down view of everything under
+``world/`` (map, MoD, crowd, robot, path) beside the episode's summary. Without it rerun's
+heuristics gave the occupancy and the flow image a view each and showed the crowd and the
+robot in neither (seen in the web viewer, headless Chromium, rerun 0.41).
 """
 
 from __future__ import annotations
@@ -19,11 +24,28 @@ from flowplan.closedloop import ROBOT_RADIUS, EpisodeResult, base_costmap
 TIMELINE = "sim_time"
 
 
+def blueprint(cm):
+    """One top-down view of ``world/`` (y up, framed on the map) | the summary."""
+    import rerun.blueprint as rrb
+
+    xmin, ymin, xmax, ymax = cm.grid.bounds
+    main = rrb.Spatial2DView(
+        name="Crowd, robot, path and MoD (top-down)",
+        origin="/",  # so that the y-mirror on /world applies inside the view
+        contents=["+ /world", "+ /world/map/**", "+ /world/mod/**", "+ /world/crowd",
+                  "+ /world/robot/**"],
+        visual_bounds=rrb.VisualBounds2D(x_range=[xmin, xmax], y_range=[-ymax, -ymin]))
+    summary = rrb.TextDocumentView(name="Episode", origin="/world/summary")
+    return rrb.Blueprint(rrb.Horizontal(main, summary, column_shares=[3, 1]),
+                         collapse_panels=True)
+
+
 def log_episode(rec, site, result: EpisodeResult) -> None:
     """Log ``result`` on the recording stream ``rec``."""
     import rerun as rr
 
     cm = base_costmap(site)
+    rec.send_blueprint(blueprint(cm))
     rec.log("world", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
     rec.log("world/map/occupancy", viz._grid_transform(rr, cm), static=True)
     rec.log("world/map/occupancy", rr.Image(viz.occupancy_rgb(cm), draw_order=-30.0),

@@ -216,6 +216,20 @@ def test_drive_reaches_a_near_goal_and_writes_rerun(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["success"] is True and 0 < doc["time_to_goal_s"] < 10
     assert out.stat().st_size > 0
+    # the recording brings its layout: one top-down view holding the crowd and the robot
+    # (rerun's own heuristics showed neither), beside the summary
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(out)
+    (store,) = reader.blueprints()
+    queries, names = [], []
+    for c in reader.stream(store=store).to_chunks():
+        rb = c.to_record_batch()
+        for col, acc in (("ViewContents:query", queries), ("ViewBlueprint:display_name", names)):
+            if col in rb.schema.names:
+                acc.extend(v for row in rb.column(col).to_pylist() for v in row)
+    assert {"+ /world/crowd", "+ /world/robot/**", "+ /world/mod/**"} <= set(queries)
+    assert "Episode" in names
     exe = shutil.which("rerun")
     if exe is not None:  # the viewer's own loader accepts the file
         r = subprocess.run([exe, "rrd", "verify", str(out)], capture_output=True, text=True,
