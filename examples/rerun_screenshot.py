@@ -15,7 +15,9 @@ Nothing is downloaded at run time.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -76,7 +78,8 @@ def main(argv=None) -> int:
     server = subprocess.Popen([rerun, "--serve-web", "--web-viewer-port", str(web), "--port",
                                str(grpc), str(args.recording.resolve())],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              env={"PATH": "", "RERUN_ANALYTICS": "0"})
+                              env={"PATH": "", "RERUN_ANALYTICS": "0"},
+                              start_new_session=True)
     try:
         wait_for_port(web, 30.0)
         proxy = urllib.parse.quote(f"rerun+http://localhost:{grpc}/proxy", safe="")
@@ -91,7 +94,9 @@ def main(argv=None) -> int:
             version = browser.version
             browser.close()
     finally:
-        server.terminate()
+        # the `rerun` entry point runs the viewer binary as a child: end the whole group
+        # (terminating the wrapper alone left the server serving, and busy, after we exit)
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=10)
     print(f"wrote {args.out} ({url} in Chromium {version})")
     return 0
