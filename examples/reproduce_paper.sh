@@ -8,10 +8,10 @@
 # Usage: bash examples/reproduce_paper.sh [WORK_DIR]   (default: runs/reproduce)
 #   RESULTS=DIR writes the tables there instead of benchmarks/results/hospital.
 # Coarser than the paper, to fit ~60 min on 2 cores: 60 clips per scene every 3 s, EPOCHS=2
-# epochs per horizon (the paper: 50); EPOCHS, LR, SCENES override. Estimated from its parts
-# (not yet run end to end): simulate ~10 min (589 s measured), train 14-20 min per horizon
-# (600 steps per epoch at the 1.0-1.5 steps/s measured on an otherwise idle machine),
-# evaluate ~12 min: 50-62 min.
+# epochs per horizon (the paper: 50); EPOCHS, LR, SCENES override. Run end to end on
+# 2026-12-16 (benchmarks/results/hospital/README.md, "Reproduction"): 52 min on this 2-core
+# CPU (simulate 528 s, train 1,436 s and 767 s, evaluate 402 s; ~41 min without a stray job
+# that shared the first training).
 # Every step's wall time is printed and written to WORK_DIR/timings.txt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
