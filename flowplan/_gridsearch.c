@@ -1,8 +1,8 @@
 /*
  * flowplan._gridsearch: the grid A* search and the flow layer's disk inflation, in C.
  *
- * A small CPython extension built by setuptools from this one file (pyproject.toml,
- * [tool.setuptools.ext-modules]); it uses only the C API and the buffer protocol (no numpy
+ * A small CPython extension built by setuptools from this one file (setup.py,
+ * ext_modules); it uses only the C API and the buffer protocol (no numpy
  * headers), so it compiles with the system C compiler and nothing else. Python callers:
  * flowplan/_kernels.py (the loader and the thin wrappers) and flowplan/planners/astar.py.
  * Why C rather than numba: docs/flowplan.md, "How A* is fast".

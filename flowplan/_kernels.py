@@ -1,8 +1,8 @@
 """Compiled kernels: the grid A* search and the flow layer's disk inflation.
 
 Both live in the C extension :mod:`flowplan._gridsearch` (``flowplan/_gridsearch.c``), which
-``pip install`` compiles from the source with the machine's C compiler (``pyproject.toml``,
-``[tool.setuptools.ext-modules]``). This module loads it and gives the Python side its
+``pip install`` compiles from the source with the machine's C compiler (``setup.py``,
+``ext_modules``). This module loads it and gives the Python side its
 arguments' shapes and dtypes; a checkout whose extension was not built gets one line saying
 how to build it instead of an ``ImportError`` deep in a query.
 
