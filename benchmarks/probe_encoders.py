@@ -2,8 +2,9 @@
 
 For a family dataset (``egomod simulate --family``), the truth of each clip is the mean world
 velocity of the walkers the camera saw (re-simulated: :func:`egomod.probe.visible_motion`); a
-ridge probe from each encoder's tokens is fitted on train scenes, tuned on the val scenes and
-scored on the test scenes (sign accuracy north–south and east–west; :mod:`egomod.probe`).
+ridge probe from each encoder's tokens (two feature sets: the flattened grid plus its sum over
+tokens, and the sum alone) is fitted on train scenes, tuned on the val scenes and scored on
+the test scenes (sign accuracy north–south and east–west; :mod:`egomod.probe`).
 Prints a table and appends it to ``benchmarks/RESULTS.md``.
 
 Target (the EgoMoD-reads-the-clip issue): sign accuracy ≥ 0.85 for ``egoflow`` and
@@ -46,7 +47,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from egomod.encoders import make_encoder
-    from egomod.probe import probe
+    from egomod.probe import FEATURES, probe
     from egomod.sim.dataset import Dataset
 
     ds = Dataset(args.data)
@@ -64,18 +65,20 @@ def main() -> int:
             site_keys["camera"] = dict(ds.config.camera)
         enc = make_encoder(name, **site_keys)
         t = time.perf_counter()
-        r = probe(ds, enc, truth)
+        for features in FEATURES:
+            rows.append(probe(ds, enc, truth, features=features).row())
         timings.append(f"{name} {time.perf_counter() - t:.0f} s")
-        rows.append(r.row())
     body = (f"Dataset `{args.data}` (site {ds.config.site}): probe fitted on "
             f"{min(args.train_scenes, len(split['train']))} train scenes, penalty tuned on "
             f"{len(split['val'])} val scenes, scored on {len(split['test'])} test scenes; "
             f"{np.mean(clips[:, 2] > 0):.0%} of their clips see a walker (> 0.3 m/s). Sign "
             f"accuracy over the clips whose true |v| along the axis exceeds 0.3 m/s; "
             f"'majority' is the share of the commoner sign (what a constant scores).\n\n"
-            + markdown_table(["encoder", "N/S sign acc.", "clips", "N/S majority",
+            + markdown_table(["encoder", "features", "N/S sign acc.", "clips", "N/S majority",
                               "E/W sign acc.", "clips", "E/W majority", "R²", "ridge λ"], rows)
-            + f"\n\nTarget ≥ 0.85 for detections and egoflow. Truth re-simulated in "
+            + "\n\nFeatures: 'grid+pooled' = the tokens flattened plus their sum over tokens, "
+            "'pooled' = the sum only (egomod.probe.FEATURES)."
+            + f" Target ≥ 0.85 for detections and egoflow. Truth re-simulated in "
             f"{t_truth:.0f} s; encoding + probe: {', '.join(timings)}.")
     print(body)
     if not args.no_append:

@@ -6,11 +6,14 @@ frames, the people inside the camera's field of view, in range and not behind a 
 faster than ``min_speed``). The shards do not keep trajectories, so the crowd is simulated
 again, exactly as the dataset did (:func:`egomod.sim.dataset.scene_crowd`).
 
-A ridge regression from an encoder's tokens (flattened, plus their sum over tokens) to that
-velocity is fitted on the dataset's *train* scenes, its ridge penalty picked on the *val*
-scenes, and scored on the *test* scenes: **sign accuracy** of the north–south component over
-the clips whose true ``|v_y|`` exceeds ``min_component`` (and the same east–west). An encoder
-that reads the crowd scores near 1; one that does not, near the share of the majority sign.
+A ridge regression from an encoder's tokens to that velocity is fitted on the dataset's
+*train* scenes, its ridge penalty picked on the *val* scenes, and scored on the *test* scenes,
+with one of two feature sets (:data:`FEATURES`): ``"grid+pooled"`` (the tokens flattened, plus
+their sum over tokens: N·D + D features) or ``"pooled"`` (their sum over tokens only, D
+features: what the clip saw, wherever on the grid). The score is **sign accuracy** of the
+north–south component over the clips whose true ``|v_y|`` exceeds ``min_component`` (and the
+same east–west). An encoder that reads the crowd scores near 1; one that does not, near the
+share of the majority sign.
 
     python benchmarks/probe_encoders.py --data data/hospital_family
 """
@@ -32,6 +35,11 @@ DEFAULT_MIN_COMPONENT = 0.3
 exceeds this [m/s]: the visible walkers clearly went one way along that axis."""
 
 RIDGE_LAMBDAS = (0.1, 1.0, 10.0, 100.0, 1000.0)
+
+FEATURES = ("grid+pooled", "pooled")
+"""The probe's feature sets (see the module doc). On the hospital family with 40 training
+scenes the flattened grid (16 × 16 tokens × 16 channels of ``detections``) over-fits: the
+pooled probe reads the walkers' direction better (benchmarks/RESULTS.md)."""
 
 
 def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED) -> np.ndarray:
@@ -96,6 +104,7 @@ class ProbeResult:
     """Scores of one encoder on the test scenes (see the module doc)."""
 
     encoder: str
+    features: str
     ns_accuracy: float
     ns_clips: int
     ew_accuracy: float
@@ -106,15 +115,20 @@ class ProbeResult:
     ridge_lambda: float
 
     def row(self) -> tuple:
-        return (self.encoder, f"{self.ns_accuracy:.3f}", self.ns_clips,
+        return (self.encoder, self.features, f"{self.ns_accuracy:.3f}", self.ns_clips,
                 f"{self.ns_majority:.3f}", f"{self.ew_accuracy:.3f}", self.ew_clips,
                 f"{self.ew_majority:.3f}", f"{self.r2:.3f}", f"{self.ridge_lambda:g}")
 
 
-def _features(tokens: np.ndarray) -> np.ndarray:
-    """``(K, N, D)`` tokens → ``(K, N·D + D)``: flattened, and summed over tokens."""
+def _features(tokens: np.ndarray, kind: str = "grid+pooled") -> np.ndarray:
+    """``(K, N, D)`` tokens → ``(K, N·D + D)`` (``"grid+pooled"``: flattened, and summed over
+    tokens) or ``(K, D)`` (``"pooled"``: summed over tokens)."""
     t = np.asarray(tokens, dtype=np.float64)
-    return np.concatenate([t.reshape(len(t), -1), t.sum(axis=1)], axis=1)
+    if kind == "pooled":
+        return t.sum(axis=1)
+    if kind == "grid+pooled":
+        return np.concatenate([t.reshape(len(t), -1), t.sum(axis=1)], axis=1)
+    raise InvalidArgumentError(f"probe features must be one of {FEATURES}, got {kind!r}")
 
 
 def _ridge(x: np.ndarray, y: np.ndarray, lam: float):
@@ -139,10 +153,30 @@ def sign_accuracy(pred: np.ndarray, truth: np.ndarray, axis: int,
     return acc, int(keep.sum()), float(max(np.mean(t > 0), np.mean(t < 0)))
 
 
+def fit_and_score(train, val, test, min_component: float = DEFAULT_MIN_COMPONENT):
+    """Ridge from features to the (v_x, v_y) truth: fitted on ``train``, its penalty (of
+    :data:`RIDGE_LAMBDAS`) the best mean sign accuracy on ``val``; each an ``(x, y)`` pair
+    of (K, F) features and (K, 2) truth [m/s]. Returns ``(test predictions (K, 2), λ)``."""
+    (xt, yt), (xv, yv), (xs, _) = train, val, test
+    best = None
+    for lam in RIDGE_LAMBDAS:
+        f = _ridge(xt, yt, lam)
+        score = np.mean([sign_accuracy(f(xv), yv, a, min_component)[0] for a in (0, 1)])
+        if best is None or score > best[0]:
+            best = (score, lam, f)
+    _, lam, f = best
+    return f(xs), lam
+
+
 def probe(dataset, encoder, truth: dict[str, np.ndarray], *,
-          min_component: float = DEFAULT_MIN_COMPONENT) -> ProbeResult:
+          min_component: float = DEFAULT_MIN_COMPONENT,
+          features: str = "grid+pooled") -> ProbeResult:
     """Fit the probe on the train scenes of ``truth`` (scene → :func:`visible_motion`), pick
-    its penalty on the val scenes, score it on the test scenes."""
+    its penalty on the val scenes, score it on the test scenes; ``features`` one of
+    :data:`FEATURES`."""
+    if features not in FEATURES:
+        raise InvalidArgumentError(f"probe features must be one of {FEATURES}, got "
+                                   f"{features!r}")
     from egomod.encoders import encode_dataset, load_features
 
     split = dataset.splits
@@ -153,24 +187,18 @@ def probe(dataset, encoder, truth: dict[str, np.ndarray], *,
     encode_dataset(dataset.path, encoder, progress=False, scenes=list(truth))
 
     def xy(scenes):
-        x = np.concatenate([_features(load_features(dataset.path, encoder, s)) for s in scenes])
+        x = np.concatenate([_features(load_features(dataset.path, encoder, s), features)
+                            for s in scenes])
         y = np.concatenate([truth[s] for s in scenes])
         seen = y[:, 2] > 0
         return x[seen], y[seen, :2]
 
-    (xt, yt), (xv, yv), (xs, ys) = xy(parts["train"]), xy(parts["val"]), xy(parts["test"])
-    best = None
-    for lam in RIDGE_LAMBDAS:
-        f = _ridge(xt, yt, lam)
-        score = np.mean([sign_accuracy(f(xv), yv, a, min_component)[0] for a in (0, 1)])
-        if best is None or score > best[0]:
-            best = (score, lam, f)
-    _, lam, f = best
-    pred = f(xs)
+    xs, ys = xy(parts["test"])
+    pred, lam = fit_and_score(xy(parts["train"]), xy(parts["val"]), (xs, ys), min_component)
     ns = sign_accuracy(pred, ys, 1, min_component)
     ew = sign_accuracy(pred, ys, 0, min_component)
     ss_res = float(((pred - ys) ** 2).sum())
     ss_tot = float(((ys - ys.mean(axis=0)) ** 2).sum())
-    return ProbeResult(encoder=encoder.name, ns_accuracy=ns[0], ns_clips=ns[1],
+    return ProbeResult(encoder=encoder.name, features=features, ns_accuracy=ns[0], ns_clips=ns[1],
                        ew_accuracy=ew[0], ew_clips=ew[1], ns_majority=ns[2], ew_majority=ew[2],
                        r2=1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan, ridge_lambda=lam)

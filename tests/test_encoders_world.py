@@ -171,3 +171,27 @@ def test_sign_accuracy_by_hand():
     acc, n, majority = sign_accuracy(pred, truth, 1, 0.3)
     assert n == 3 and acc == pytest.approx(1 / 3) and majority == pytest.approx(2 / 3)
     assert sign_accuracy(pred, truth, 0, 0.3)[1] == 0
+
+
+def test_probe_feature_sets_and_the_pooled_probe_on_a_known_signal():
+    # the two feature sets by hand, an unknown one refused, and fit_and_score recovering a
+    # direction that is the tokens' sum (a pooled read-out) on held-out samples
+    from egomod.errors import InvalidArgumentError
+    from egomod.probe import _features, fit_and_score
+
+    t = np.arange(2 * 3 * 2, dtype=float).reshape(2, 3, 2)  # K=2 clips, N=3 tokens, D=2
+    assert _features(t, "pooled").tolist() == [[6.0, 9.0], [24.0, 27.0]]
+    assert _features(t).shape == (2, 3 * 2 + 2)
+    with pytest.raises(InvalidArgumentError, match="'flat'"):
+        _features(t, "flat")
+    rng = np.random.default_rng(0)
+
+    def sample(k):
+        tok = rng.normal(size=(k, 64, 2))
+        return _features(tok, "pooled"), tok.sum(axis=1) * 0.1  # (v_x, v_y) = 0.1 · sums
+
+    test = sample(200)
+    pred, lam = fit_and_score(sample(200), sample(100), test)
+    assert lam in (0.1, 1.0, 10.0, 100.0, 1000.0)
+    keep = np.abs(test[1][:, 1]) > 0.3
+    assert np.mean(np.sign(pred[keep, 1]) == np.sign(test[1][keep, 1])) > 0.95
