@@ -5,7 +5,7 @@
  * ext_modules); it uses only the C API and the buffer protocol (no numpy
  * headers), so it compiles with the system C compiler and nothing else. Python callers:
  * flowplan/_kernels.py (the loader and the thin wrappers) and flowplan/planners/astar.py.
- * Why C rather than numba: docs/flowplan.md, "How A* is fast".
+ * Why C rather than numba: docs/flowplan.md, "Why a C extension".
  *
  *   Workspace(ec, rows, cols, resolution, hscale, mdi, mdj)
  *       The per-costmap state of the search: a reference to the edge costs ``ec`` (float64,

@@ -71,6 +71,19 @@ class GridSearchResult:
     tries: int
 
 
+def _flat_endpoints(comp: np.ndarray, cols: int, start, goal) -> tuple[int, int]:
+    """Flat indices of cells ``start`` and ``goal``; :class:`NoPathError` (naming both) unless
+    they lie in one connected component of free cells (``comp``, flat, 0 = not free)."""
+    s = int(start[0]) * cols + int(start[1])
+    t = int(goal[0]) * cols + int(goal[1])
+    if comp[s] == 0 or comp[s] != comp[t]:
+        raise NoPathError(
+            f"no path from cell {tuple(start)} to cell {tuple(goal)}: they are not connected "
+            "through free cells"
+        )
+    return s, t
+
+
 class GridAStar:
     """A* on one costmap, with a workspace reused by every query.
 
@@ -87,7 +100,6 @@ class GridAStar:
 
     def __init__(self, cm: Costmap):
         rows, cols = cm.shape
-        n = rows * cols
         self.cm = cm
         # kept referenced here: the C workspace reads this buffer in every query
         self._ec = np.ascontiguousarray(cm.edge_costs, dtype=np.float64).reshape(-1)
@@ -101,7 +113,6 @@ class GridAStar:
         self._no_lm = np.zeros((0, 1)), np.zeros((0, 1))
         self._comp = cm.components.reshape(-1)
         self._cols = cols
-        self._n = n
 
     def _run(self, s: int, t: int, fwd, back):
         """``(cost, settled, path (L, 2) int64)`` of the compiled search from flat ``s`` to
@@ -114,15 +125,7 @@ class GridAStar:
                landmarks: bool = True) -> GridSearchResult:
         """The cheapest move sequence from cell ``start`` to cell ``goal`` (see
         :func:`astar_cells`)."""
-        cols = self._cols
-        s = int(start[0]) * cols + int(start[1])
-        t = int(goal[0]) * cols + int(goal[1])
-        comp = self._comp
-        if comp[s] == 0 or comp[s] != comp[t]:
-            raise NoPathError(
-                f"no path from cell {tuple(start)} to cell {tuple(goal)}: they are not "
-                "connected through free cells"
-            )
+        s, t = _flat_endpoints(self._comp, self._cols, start, goal)
         if s == t:
             return GridSearchResult(np.array([start], dtype=np.int64), 0.0, 1, 0)
         lm = self.cm.landmarks if landmarks else None
@@ -192,14 +195,7 @@ def scipy_astar_cells(
         When ``goal`` is not reachable from ``start`` (naming both cells).
     """
     rows, cols = cm.shape
-    s = start[0] * cols + start[1]
-    t = goal[0] * cols + goal[1]
-    comp = cm.components.ravel()
-    if comp[s] == 0 or comp[s] != comp[t]:
-        raise NoPathError(
-            f"no path from cell {tuple(start)} to cell {tuple(goal)}: they are not connected "
-            "through free cells"
-        )
+    s, t = _flat_endpoints(cm.components.ravel(), cols, start, goal)
     if s == t:
         return GridSearchResult(np.array([start], dtype=np.int64), 0.0, 1, 0)
     h = cm.heuristic(goal, start=start, landmarks=landmarks)
