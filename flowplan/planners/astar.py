@@ -194,7 +194,7 @@ def scipy_astar_cells(
     NoPathError
         When ``goal`` is not reachable from ``start`` (naming both cells).
     """
-    rows, cols = cm.shape
+    cols = cm.shape[1]
     s, t = _flat_endpoints(cm.components.ravel(), cols, start, goal)
     if s == t:
         return GridSearchResult(np.array([start], dtype=np.int64), 0.0, 1, 0)
