@@ -4,8 +4,10 @@ For a family dataset (``egomod simulate --family``), the truth of each clip is t
 velocity of the walkers the camera saw (re-simulated: :func:`egomod.probe.visible_motion`); a
 ridge probe from each encoder's tokens (two feature sets: the flattened grid plus its sum over
 tokens, and the sum alone) is fitted on train scenes, tuned on the val scenes and scored on
-the test scenes (sign accuracy north–south and east–west; :mod:`egomod.probe`).
-Prints a table and appends it to ``benchmarks/RESULTS.md``.
+the test scenes (sign accuracy north–south and east–west; :mod:`egomod.probe`). A second
+table splits the pooled probe's score by the walkers' geometry relative to the camera
+(:data:`egomod.probe.GEOMETRY_CLASSES`: radial or oblique motion, near / mid / far).
+Prints both tables and appends them to ``benchmarks/RESULTS.md``.
 
 Target (the EgoMoD-reads-the-clip issue): sign accuracy ≥ 0.85 for ``egoflow`` and
 ``detections``.
@@ -47,7 +49,14 @@ def main() -> int:
     args = ap.parse_args()
 
     from egomod.encoders import make_encoder
-    from egomod.probe import FEATURES, probe
+    from egomod.probe import (
+        FEATURES,
+        GEOMETRY_CLASSES,
+        RANGE_CLASSES,
+        RANGE_EDGES,
+        geometry_class,
+        probe,
+    )
     from egomod.sim.dataset import Dataset
 
     ds = Dataset(args.data)
@@ -58,7 +67,7 @@ def main() -> int:
         truth = dict(pool.map(_truth, [(str(args.data), s) for s in scenes]))
     t_truth = time.perf_counter() - t0
     clips = np.concatenate(list(truth.values()))
-    rows, timings = [], []
+    rows, timings, geometry = [], [], {}
     for name in args.encoders:
         site_keys = {} if name in ("flowstats", "vjepa2") else {"site": ds.config.site}
         if name == "egoflow":
@@ -66,8 +75,20 @@ def main() -> int:
         enc = make_encoder(name, **site_keys)
         t = time.perf_counter()
         for features in FEATURES:
-            rows.append(probe(ds, enc, truth, features=features).row())
+            result = probe(ds, enc, truth, features=features)
+            rows.append(result.row())
+            if features == "pooled":
+                geometry[name] = result.by_geometry
         timings.append(f"{name} {time.perf_counter() - t:.0f} s")
+    test = np.concatenate([truth[s] for s in split["test"]])
+    test = test[test[:, 2] > 0]
+    cls = geometry_class(test[:, 4], test[:, 5])
+    pairs = {c: int(sum(((cls == c) & (np.abs(test[:, a]) > 0.3)).sum() for a in (0, 1)))
+             for c in GEOMETRY_CLASSES}
+    total = sum(pairs.values())
+    geo_rows = [(c, pairs[c], f"{pairs[c] / total:.0%}",
+                 *(f"{geometry[e][c][0]:.3f}" for e in geometry)) for c in GEOMETRY_CLASSES]
+    far = sum(pairs[c] for c in GEOMETRY_CLASSES if c.endswith(RANGE_CLASSES[-1]))
     body = (f"Dataset `{args.data}` (site {ds.config.site}): probe fitted on "
             f"{min(args.train_scenes, len(split['train']))} train scenes, penalty tuned on "
             f"{len(split['val'])} val scenes, scored on {len(split['test'])} test scenes; "
@@ -79,7 +100,17 @@ def main() -> int:
             + "\n\nFeatures: 'grid+pooled' = the tokens flattened plus their sum over tokens, "
             "'pooled' = the sum only (egomod.probe.FEATURES)."
             + f" Target ≥ 0.85 for detections and egoflow. Truth re-simulated in "
-            f"{t_truth:.0f} s; encoding + probe: {', '.join(timings)}.")
+            f"{t_truth:.0f} s; encoding + probe: {', '.join(timings)}."
+            + "\n\nBy geometry (pooled probe; (clip, axis) pairs of the test scenes whose true "
+            "component exceeds 0.3 m/s, both axes together; *radial*: the walkers moved within "
+            "about 25° of the line of sight, toward or away from the camera; range: their median "
+            "distance):\n\n"
+            + markdown_table(["walkers in view", "pairs", "share",
+                              *(f"{e} sign acc." for e in geometry)], geo_rows)
+            + f"\n\n{far / total:.0%} of the pairs see their walkers beyond "
+            f"{RANGE_EDGES[1]:g} m; an encoder at chance on those and right on every other "
+            f"pair would score "
+            f"{1 - far / total / 2:.3f}.")
     print(body)
     if not args.no_append:
         append_results("Encoder probe: world-frame direction of the walkers in view "

@@ -15,13 +15,22 @@ north–south component over the clips whose true ``|v_y|`` exceeds ``min_compon
 same east–west). An encoder that reads the crowd scores near 1; one that does not, near the
 share of the majority sign.
 
+Where the score is lost, by geometry (:func:`view_geometry`, :data:`GEOMETRY_CLASSES`): each
+clip is classed by how its walkers moved relative to the camera (*radial*: along the line of
+sight, toward or away from the robot; else *oblique*) and how far they were. A radial walker
+far away barely changes the image in a 2 s clip, whatever it does; a person detector still
+sees it.
+
+The same module holds :class:`DirectionLikelihood`, a naive-Bayes reader of a binary scene
+label (a loop's sense) from a clip's person detections, for ``benchmarks/probe_sense.py``.
+
     python benchmarks/probe_encoders.py --data data/hospital_family
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,6 +45,21 @@ exceeds this [m/s]: the visible walkers clearly went one way along that axis."""
 
 RIDGE_LAMBDAS = (0.1, 1.0, 10.0, 100.0, 1000.0)
 
+RADIAL_COS = 0.9
+"""A clip's walkers moved *radially* when the mean ``|cos|`` of the angle between their
+velocity and the camera's line of sight to them exceeds this (within about 25°)."""
+
+RANGE_EDGES = (4.0, 7.0)
+"""Range classes [m] of a clip's walkers (their median distance from the camera)."""
+
+RANGE_CLASSES = (f"near < {RANGE_EDGES[0]:g} m", f"mid {RANGE_EDGES[0]:g}-{RANGE_EDGES[1]:g} m",
+                 f"far > {RANGE_EDGES[1]:g} m")
+"""Labels of the range classes, nearest first."""
+
+GEOMETRY_CLASSES = tuple(f"{motion}, {rng}" for motion in ("radial", "oblique")
+                         for rng in RANGE_CLASSES)
+"""The classes of :func:`geometry_class`, in table order."""
+
 FEATURES = ("grid+pooled", "pooled")
 """The probe's feature sets (see the module doc). On the hospital family with 40 training
 scenes the flattened grid (16 × 16 tokens × 16 channels of ``detections``) over-fits: the
@@ -47,10 +71,11 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED)
 
     Returns
     -------
-    ndarray of float64, shape (K, 4)
-        Per clip ``(v_x, v_y, n, people)``: the mean velocity [m/s] over the (walker, frame)
-        pairs in view during the clip, their number ``n`` (``v`` is NaN when ``n = 0``) and
-        the number of different people in view at some frame (walking or not).
+    ndarray of float64, shape (K, 6)
+        Per clip ``(v_x, v_y, n, people, radial, range)``: the mean velocity [m/s] over the
+        (walker, frame) pairs in view during the clip, their number ``n`` (``v`` is NaN when
+        ``n = 0``), the number of different people in view at some frame (walking or not),
+        and the pairs' :func:`view_geometry` (NaN when ``n = 0``).
     """
     import yaml
 
@@ -76,11 +101,11 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED)
     walls, _, _ = walls_and_solids(site.geometry)
     sh = dataset.load_shard(scene, ["frame_poses", "t_end"])
     n, nf = cfg.clip_duration_s, cfg.clip_frames
-    out = np.full((len(sh["t_end"]), 4), np.nan)
+    out = np.full((len(sh["t_end"]), 6), np.nan)
     times = data[:, 0]
     for k, (t_end, poses) in enumerate(zip(sh["t_end"], sh["frame_poses"], strict=True)):
         t_frames = t_end - n + n * (np.arange(nf) + 1) / nf
-        vel, people = [], set()
+        vel, pos, cams, people = [], [], [], set()
         for t, pose in zip(t_frames, poses, strict=True):
             rows = data[np.abs(times - t) < traj.record_dt / 2 + 1e-9]
             if not len(rows):
@@ -91,11 +116,59 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED)
             seen = cam.sees(rows[:, 2:4], walls)
             people.update(rows[seen, 1].astype(int).tolist())
             v = rows[seen, 4:6]
-            vel.append(v[np.hypot(v[:, 0], v[:, 1]) > min_speed])
+            walking = np.hypot(v[:, 0], v[:, 1]) > min_speed
+            vel.append(v[walking])
+            pos.append(rows[seen, 2:4][walking])
+            cams.append(np.broadcast_to(pose[:2], (int(walking.sum()), 2)))
         v = np.concatenate(vel) if vel else np.zeros((0, 2))
         out[k, 2], out[k, 3] = len(v), len(people)
         if len(v):
             out[k, :2] = v.mean(axis=0)
+            out[k, 4:6] = view_geometry(np.concatenate(cams), np.concatenate(pos), v)
+    return out
+
+
+def view_geometry(camera_xy, walker_xy, walker_v) -> tuple[float, float]:
+    """How a clip's walkers moved relative to the camera.
+
+    Parameters
+    ----------
+    camera_xy, walker_xy, walker_v : array_like, shape (n, 2)
+        Per (walker, frame) pair: the camera's position [m], the walker's position [m] and
+        velocity [m/s], all in the world frame; ``n >= 1``, no walker at the camera.
+
+    Returns
+    -------
+    radial : float
+        Mean ``|cos|`` of the angle between each walker's velocity and the line of sight from
+        the camera to it: 1 for motion straight toward or away from the camera, 0 across it.
+    range : float
+        Median distance [m] from the camera to the walkers.
+    """
+    c, p, v = (np.asarray(a, dtype=np.float64).reshape(-1, 2)
+               for a in (camera_xy, walker_xy, walker_v))
+    if not (len(c) == len(p) == len(v) >= 1):
+        raise InvalidArgumentError(f"view_geometry needs n >= 1 matching (camera, walker, "
+                                   f"velocity) rows, got {len(c)}, {len(p)}, {len(v)}")
+    los = p - c
+    dist = np.hypot(los[:, 0], los[:, 1])
+    speed = np.hypot(v[:, 0], v[:, 1])
+    if np.any(dist <= 0) or np.any(speed <= 0):
+        raise InvalidArgumentError("view_geometry: a walker at the camera or standing still")
+    cos = np.abs((los * v).sum(axis=1)) / (dist * speed)
+    return float(cos.mean()), float(np.median(dist))
+
+
+def geometry_class(radial, rng) -> np.ndarray:
+    """The :data:`GEOMETRY_CLASSES` label of each clip from its :func:`view_geometry`
+    (``""`` where it is NaN: no walker in view), an array of str."""
+    radial, rng = np.broadcast_arrays(np.asarray(radial, float), np.asarray(rng, float))
+    out = np.full(radial.shape, "", dtype=object)
+    ok = np.isfinite(radial) & np.isfinite(rng)
+    motion = np.where(radial > RADIAL_COS, "radial", "oblique")
+    band = np.array(RANGE_CLASSES, dtype=object)[np.searchsorted(RANGE_EDGES, rng,
+                                                                    side="right")]
+    out[ok] = [f"{m}, {b}" for m, b in zip(motion[ok], band[ok], strict=True)]
     return out
 
 
@@ -113,6 +186,10 @@ class ProbeResult:
     ew_majority: float
     r2: float
     ridge_lambda: float
+    by_geometry: dict = field(default_factory=dict)
+    """:data:`GEOMETRY_CLASSES` label → ``(accuracy, pairs)``: the sign accuracy over the
+    (clip, axis) pairs of that class whose true component exceeds ``min_component``, both axes
+    pooled (empty when the truth has no geometry columns)."""
 
     def row(self) -> tuple:
         return (self.encoder, self.features, f"{self.ns_accuracy:.3f}", self.ns_clips,
@@ -191,14 +268,117 @@ def probe(dataset, encoder, truth: dict[str, np.ndarray], *,
                             for s in scenes])
         y = np.concatenate([truth[s] for s in scenes])
         seen = y[:, 2] > 0
-        return x[seen], y[seen, :2]
+        return x[seen], y[seen]
 
-    xs, ys = xy(parts["test"])
-    pred, lam = fit_and_score(xy(parts["train"]), xy(parts["val"]), (xs, ys), min_component)
+    xs, test_truth = xy(parts["test"])
+    ys = test_truth[:, :2]
+    xt, yt = xy(parts["train"])
+    xv, yv = xy(parts["val"])
+    pred, lam = fit_and_score((xt, yt[:, :2]), (xv, yv[:, :2]), (xs, ys), min_component)
     ns = sign_accuracy(pred, ys, 1, min_component)
     ew = sign_accuracy(pred, ys, 0, min_component)
     ss_res = float(((pred - ys) ** 2).sum())
     ss_tot = float(((ys - ys.mean(axis=0)) ** 2).sum())
+    by_geometry = {}
+    if test_truth.shape[1] >= 6:
+        cls = geometry_class(test_truth[:, 4], test_truth[:, 5])
+        for name in GEOMETRY_CLASSES:
+            hits = []
+            for axis in (0, 1):
+                keep = (cls == name) & (np.abs(ys[:, axis]) > min_component)
+                hits.append(np.sign(pred[keep, axis]) == np.sign(ys[keep, axis]))
+            hits = np.concatenate(hits)
+            by_geometry[name] = (float(hits.mean()) if len(hits) else math.nan, len(hits))
     return ProbeResult(encoder=encoder.name, features=features, ns_accuracy=ns[0], ns_clips=ns[1],
                        ew_accuracy=ew[0], ew_clips=ew[1], ns_majority=ns[2], ew_majority=ew[2],
-                       r2=1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan, ridge_lambda=lam)
+                       r2=1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan, ridge_lambda=lam,
+                       by_geometry=by_geometry)
+
+
+@dataclass
+class DirectionLikelihood:
+    """A naive-Bayes reader of a binary scene label (a loop's sense) from person detections.
+
+    Fitted on the training clips' world-frame detections: per map cell (``cell`` metres
+    square) and heading bin, how often clips of label ``+1`` and of label ``−1`` saw someone
+    walk that way there (counts blurred over ``blur`` cells, add-``alpha`` smoothed per cell).
+    A clip's score is the sum over its detections of ``log p₊(bin | cell) − log p₋(bin |
+    cell)``; ``> 0`` reads ``+1``. Detections are treated as independent (one person seen in
+    eight frames counts eight times), so the score ranks clips; it is not a calibrated
+    log-odds. It reads the detections the way a MoD is built (per-cell heading histograms),
+    which makes it the natural upper reference for a network reading the same tokens.
+
+    Parameters
+    ----------
+    cell : float
+        Cell side [m], > 0.
+    blur : float
+        Gaussian blur of the counts [cells], >= 0.
+    alpha : float
+        Pseudo-count per (cell, bin), > 0.
+    bins : int
+        Heading bins (:func:`egomod.mod.direction_bins`).
+    """
+
+    cell: float = 1.0
+    blur: float = 1.0
+    alpha: float = 0.5
+    bins: int = 8
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.cell) and self.cell > 0):
+            raise InvalidArgumentError(f"cell must be > 0 m, got {self.cell!r}")
+        if not (math.isfinite(self.blur) and self.blur >= 0):
+            raise InvalidArgumentError(f"blur must be >= 0 cells, got {self.blur!r}")
+        if not (math.isfinite(self.alpha) and self.alpha > 0):
+            raise InvalidArgumentError(f"alpha must be > 0, got {self.alpha!r}")
+        self._llr = None
+
+    def _cells(self, det: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from egomod.mod import direction_bins
+
+        h, w = self._llr.shape[:2]
+        j = np.clip(np.floor((det[:, 0] - self._origin[0]) / self.cell), 0, w - 1).astype(int)
+        i = np.clip(np.floor((det[:, 1] - self._origin[1]) / self.cell), 0, h - 1).astype(int)
+        return i, j, direction_bins(det[:, 2], self.bins)
+
+    def fit(self, clips, labels) -> DirectionLikelihood:
+        """Fit on ``clips`` (a sequence of ``(n_k, 3)`` arrays of ``(x [m], y [m], α [rad])``
+        detections) with ``labels`` (``±1`` each); both labels must have detections."""
+        from scipy.ndimage import gaussian_filter
+
+        clips = [np.asarray(c, dtype=np.float64).reshape(-1, 3) for c in clips]
+        labels = np.asarray(labels)
+        if len(clips) != len(labels) or not np.isin(labels, (-1, 1)).all():
+            raise InvalidArgumentError(f"need one label of ±1 per clip, got {len(labels)} "
+                                       f"labels {sorted(set(labels.tolist()))} for "
+                                       f"{len(clips)} clips")
+        pts = {y: [c for c, lab in zip(clips, labels, strict=True) if lab == y and len(c)]
+               for y in (1, -1)}
+        if not (pts[1] and pts[-1]):
+            raise InvalidArgumentError("both labels need clips with detections to fit on")
+        allp = np.concatenate(pts[1] + pts[-1])
+        self._origin = allp[:, :2].min(axis=0) - self.cell
+        w, h = (np.floor((allp[:, :2].max(axis=0) - self._origin) / self.cell) + 2).astype(int)
+        self._llr = np.zeros((h, w, self.bins))
+        logp = {}
+        for y in (1, -1):
+            i, j, b = self._cells(np.concatenate(pts[y]))
+            counts = np.zeros((h, w, self.bins))
+            np.add.at(counts, (i, j, b), 1.0)
+            if self.blur:
+                counts = gaussian_filter(counts, (self.blur, self.blur, 0), mode="constant")
+            counts += self.alpha
+            logp[y] = np.log(counts / counts.sum(axis=-1, keepdims=True))
+        self._llr = logp[1] - logp[-1]
+        return self
+
+    def score(self, detections) -> float:
+        """The clip's summed log-likelihood ratio (0 without detections); needs :meth:`fit`."""
+        if self._llr is None:
+            raise InvalidArgumentError("DirectionLikelihood.score before fit()")
+        det = np.asarray(detections, dtype=np.float64).reshape(-1, 3)
+        if not len(det):
+            return 0.0
+        i, j, b = self._cells(det)
+        return float(self._llr[i, j, b].sum())

@@ -195,3 +195,59 @@ def test_probe_feature_sets_and_the_pooled_probe_on_a_known_signal():
     assert lam in (0.1, 1.0, 10.0, 100.0, 1000.0)
     keep = np.abs(test[1][:, 1]) > 0.3
     assert np.mean(np.sign(pred[keep, 1]) == np.sign(test[1][keep, 1])) > 0.95
+
+
+def test_view_geometry_and_its_classes_by_hand():
+    from egomod.errors import InvalidArgumentError
+    from egomod.probe import GEOMETRY_CLASSES, geometry_class, view_geometry
+
+    # straight toward the camera from 5 m (|cos| 1), and across it at 2 m (|cos| 0)
+    assert view_geometry([[0, 0]], [[3, 4]], [[-0.6, -0.8]]) == pytest.approx((1.0, 5.0))
+    assert view_geometry([[0, 0]], [[0, 2]], [[1, 0]]) == pytest.approx((0.0, 2.0))
+    radial, rng = view_geometry([[0, 0], [1, 1]], [[3, 4], [1, 3]], [[-0.6, -0.8], [1, 0]])
+    assert (radial, rng) == pytest.approx((0.5, 3.5))
+    with pytest.raises(InvalidArgumentError, match="standing still"):
+        view_geometry([[0, 0]], [[1, 1]], [[0, 0]])
+    labels = geometry_class([0.95, 0.5, np.nan, 0.95, 0.91], [3.0, 8.0, 1.0, 4.0, 7.0])
+    assert labels.tolist() == ["radial, near < 4 m", "oblique, far > 7 m", "",
+                               "radial, mid 4-7 m", "radial, far > 7 m"]
+    assert set(labels.tolist()) - {""} <= set(GEOMETRY_CLASSES)
+
+
+def test_direction_likelihood_exact_case_and_a_known_signal():
+    from egomod.errors import InvalidArgumentError
+    from egomod.probe import DirectionLikelihood
+
+    # one cell: label +1 saw 3 walkers heading east there, label -1 one east and one west
+    reader = DirectionLikelihood(cell=1.0, blur=0.0, alpha=1.0).fit(
+        [[[0.5, 0.5, 0.0]] * 3, [[0.5, 0.5, 0.0], [0.5, 0.5, np.pi]]], [1, -1])
+    east = np.log(4 / 11) - np.log(2 / 10)   # (3 + 1) / (3 + 8) vs (1 + 1) / (2 + 8)
+    west = np.log(1 / 11) - np.log(2 / 10)
+    assert reader.score([[0.5, 0.5, 0.0]]) == pytest.approx(east)
+    assert reader.score([[0.5, 0.5, 0.0], [0.5, 0.5, np.pi]]) == pytest.approx(east + west)
+    assert reader.score(np.zeros((0, 3))) == 0.0
+    with pytest.raises(InvalidArgumentError, match="before fit"):
+        DirectionLikelihood().score([[0.0, 0.0, 0.0]])
+    with pytest.raises(InvalidArgumentError, match="both labels"):
+        DirectionLikelihood().fit([[[0.0, 0.0, 0.0]]], [1])
+
+    # a loop: label +1 walks east along y = 0 and west along y = 5, label -1 the other way;
+    # a quarter of each clip's walkers go against it. Held-out clips of 4 detections.
+    rng = np.random.default_rng(0)
+
+    def clip(label, n=4):
+        y = rng.choice([0.0, 5.0], size=n)
+        east = (y == 0.0) == (label > 0)
+        east ^= rng.random(n) < 0.25
+        alpha = np.where(east, 0.0, np.pi) + rng.normal(0, 0.3, n)
+        return np.c_[rng.uniform(0, 10, n), y + rng.normal(0, 0.3, n), alpha]
+
+    labels = rng.choice([-1, 1], size=300)
+    reader = DirectionLikelihood().fit([clip(lab) for lab in labels], labels)
+    test = rng.choice([-1, 1], size=300)
+    acc = np.mean([np.sign(reader.score(clip(lab))) == lab for lab in test])
+    # Bayes rate ≈ 0.84: a 3-of-4 majority with 25 % counter-walkers is right 0.74, and half
+    # of the 2-2 ties (0.21); a reader that ignored the sense would score 0.5
+    assert acc > 0.75
+    flipped = DirectionLikelihood().fit([clip(lab) for lab in labels], -labels)
+    assert np.mean([np.sign(flipped.score(clip(lab))) == -lab for lab in test]) > 0.75
