@@ -9,7 +9,15 @@ planned on
   route each errand should take (which door or corridor it passes), and
 * the MoD **predicted from each clip** whose camera sees at least ``--min-people`` people
   (truth from the re-simulated crowd, :func:`egomod.probe.visible_motion`), by the checkpoint,
-  and by the clip-blind **Mean-MoD** of the training scenes for comparison.
+  by the clip-blind **Mean-MoD** of the training scenes, and by **scene retrieval**
+  (:class:`egomod.baselines.SceneRetrieval`: the training scenes' MoDs weighted by a Bayesian
+  posterior from the clip's person detections — a clip reader without a network) for
+  comparison.
+
+With ``--fuse K`` the prediction for a clip averages the network's maps over that clip and the
+``K − 1`` before it in time (flow and entropy averaged, directions flow-weighted): a robot that
+watched for ``K`` clips (clips are ``clip_stride_s`` apart; the first ``K − 1`` clips of a scene
+have no such window and are left out).
 
 The score is the share of (clip, errand) pairs whose predicted-MoD route passes the same gate
 (door, corridor) as the ground-truth route. A model that ignores the clip gives the same route
@@ -92,34 +100,66 @@ def twin_dataset(ds, out: Path, *, workers: int) -> Path:
     return out / "twin_data"
 
 
+def fuse_maps(maps: list[dict]) -> dict:
+    """The network's maps of several clips as one: flow and entropy averaged, the unit
+    directions summed weighted by flow and re-normalised (``(0, 0)`` where they cancel)."""
+    flow = np.mean([m["flow"] for m in maps], axis=0)
+    entropy = np.mean([m.get("entropy_given_motion", m["entropy"]) for m in maps], axis=0)
+    d = np.sum([m["direction"] * m["flow"][None] for m in maps], axis=0)
+    norm = np.hypot(d[0], d[1])
+    d = np.where(norm > 0, d / np.maximum(norm, 1e-12), 0.0)
+    return {"flow": flow, "entropy": entropy, "direction": d}
+
+
 def evaluate_set(ds, scenes, predictor, mean_mod, horizon_s, truth, *, min_people, site,
-                 errands, gates) -> list[dict]:
+                 errands, gates, fuse: int = 1, retrieval=None) -> list[dict]:
     """One row per scene of ``scenes`` (the test scenes of ``ds``, or every twin)."""
     from egomod.encoders import encode_dataset, load_features
     from egomod.mod import MapOfDynamics
+    from egomod.predict import mod_from_normalised
 
     key = ds.config.horizon_key(horizon_s)
     encode_dataset(ds.path, predictor.encoder, progress=False, scenes=scenes)
     mean_routes = routes(site, mean_mod, errands, gates)
     rows = []
     for s in scenes:
-        sh = ds.load_shard(s, ["poses", key])
+        sh = ds.load_shard(s, ["poses", "t_end", "ego", "ego_offsets", key])
         gt_mod = MapOfDynamics.from_histograms(sh[key].sum(axis=0).astype(np.float64),
                                                grid=ds.grid())
         gt = routes(site, gt_mod, errands, gates)
         tokens = load_features(ds.path, predictor.encoder, s)
-        clips = np.flatnonzero(truth[s][:, 3] >= min_people)
+        order = np.argsort(sh["t_end"], kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        clips = np.flatnonzero((truth[s][:, 3] >= min_people) & (rank >= fuse - 1))
         by_model = [0] * len(errands)
+        by_retrieval = [0] * len(errands)
+        off = sh["ego_offsets"]
         for k in clips:
-            mod = predictor.predict(None, sh["poses"][k], tokens=tokens[k])
+            window = order[rank[k] - fuse + 1:rank[k] + 1]
+            if fuse == 1:
+                mod = predictor.predict(None, sh["poses"][k], tokens=tokens[k])
+            else:
+                mod = mod_from_normalised(
+                    fuse_maps([predictor.predict_maps(None, sh["poses"][j], tokens=tokens[j])
+                               for j in window]),
+                    grid=predictor.grid, normalisation=predictor.checkpoint["normalisation"],
+                    bins=predictor.bins)
             pred = routes(site, mod, errands, gates)
             for e, (p, g) in enumerate(zip(pred, gt, strict=True)):
                 by_model[e] += int(p == g)
+            if retrieval is not None:
+                ego = np.concatenate([sh["ego"][off[j]:off[j + 1]] for j in window])
+                pred = routes(site, retrieval.predict_mod(ego), errands, gates)
+                for e, (p, g) in enumerate(zip(pred, gt, strict=True)):
+                    by_retrieval[e] += int(p == g)
         by_mean = [int(p == g) * int(len(clips)) for p, g in zip(mean_routes, gt, strict=True)]
         rows.append({"scene": s, "gt_routes": gt, "clips": int(len(clips)),
                      "pairs": int(len(clips)) * len(errands),
                      "egomod_agree": sum(by_model), "mean_agree": sum(by_mean),
-                     "egomod_by_errand": by_model, "mean_by_errand": by_mean})
+                     "retrieval_agree": sum(by_retrieval),
+                     "egomod_by_errand": by_model, "mean_by_errand": by_mean,
+                     "retrieval_by_errand": by_retrieval})
     return rows
 
 
@@ -129,6 +169,9 @@ def main() -> int:
     ap.add_argument("--checkpoint", required=True, type=Path)
     ap.add_argument("--horizon", type=float, default=10.0)
     ap.add_argument("--min-people", type=int, default=3)
+    ap.add_argument("--fuse", type=int, default=1,
+                    help="average the predictions of this many consecutive clips (default 1: "
+                    "each clip alone, the issue's test)")
     ap.add_argument("--work", type=Path, default=None,
                     help="where the twins are simulated (default <data>/follow_the_clip)")
     ap.add_argument("--workers", type=int, default=2)
@@ -136,7 +179,7 @@ def main() -> int:
     ap.add_argument("--no-append", action="store_true")
     args = ap.parse_args()
 
-    from egomod.baselines import MeanMoD
+    from egomod.baselines import MeanMoD, SceneRetrieval
     from egomod.maps import Site
     from egomod.predict import Predictor, mod_from_normalised
     from egomod.sim.dataset import Dataset
@@ -159,18 +202,24 @@ def main() -> int:
     norm = {"flow_scale": ds.manifest["normalisation"]["flow_scale"][f"{args.horizon:g}"],
             "entropy_scale": ds.manifest["normalisation"]["entropy_scale"]}
     mean_mod = mod_from_normalised(mm, grid=ds.grid(), normalisation=norm, bins=ds.config.bins)
-    kw = dict(min_people=args.min_people, site=site.name, errands=spec["errands"], gates=gates)
+    if args.fuse < 1:
+        print(f"follow_the_clip: --fuse must be >= 1, got {args.fuse}", file=sys.stderr)
+        return 2
+    retrieval = SceneRetrieval().fit_dataset(ds, args.horizon)
+    kw = dict(min_people=args.min_people, site=site.name, errands=spec["errands"], gates=gates,
+              fuse=args.fuse, retrieval=retrieval)
     rows = (evaluate_set(ds, ds.splits["test"], predictor, mean_mod, args.horizon, truth, **kw)
             + evaluate_set(twins, twins.scenes, predictor, mean_mod, args.horizon, truth, **kw))
     pairs = sum(r["pairs"] for r in rows)
     ego = sum(r["egomod_agree"] for r in rows) / max(pairs, 1)
     mean = sum(r["mean_agree"] for r in rows) / max(pairs, 1)
+    retr = sum(r["retrieval_agree"] for r in rows) / max(pairs, 1)
     half = len(rows) // 2
     flips = sum(1 for a, b in zip(rows[:half], rows[half:], strict=True)
                 if a["gt_routes"] != b["gt_routes"])
     # the sense-dependent (clip, errand) pairs: the errand's ground-truth route differs
     # between the scene and its twin, so no clip-blind MoD can be right on both
-    dep = {"pairs": 0, "egomod": 0, "mean": 0}
+    dep = {"pairs": 0, "egomod": 0, "mean": 0, "retrieval": 0}
     for a, b in zip(rows[:half], rows[half:], strict=True):
         for e in range(len(spec["errands"])):
             if a["gt_routes"][e] != b["gt_routes"][e]:
@@ -178,19 +227,26 @@ def main() -> int:
                     dep["pairs"] += r["clips"]
                     dep["egomod"] += r["egomod_by_errand"][e]
                     dep["mean"] += r["mean_by_errand"][e]
+                    dep["retrieval"] += r["retrieval_by_errand"][e]
     d_ego = dep["egomod"] / max(dep["pairs"], 1)
     d_mean = dep["mean"] / max(dep["pairs"], 1)
+    d_retr = dep["retrieval"] / max(dep["pairs"], 1)
+    fused = ("" if args.fuse == 1 else f" Predictions fused over {args.fuse} consecutive clips "
+             f"({args.fuse * ds.config.clip_stride_s:g} s of the scene).")
     body = (f"Dataset `{args.data}`, checkpoint `{args.checkpoint}` ({args.horizon:g} s): "
             f"{len(rows) // 2} test scenes and their reversed twins; errands "
             f"{', '.join(f'{a} → {b}' for a, b in spec['errands'])}; clips that see ≥ "
             f"{args.min_people} people: {sum(r['clips'] for r in rows)} ({pairs} clip-errand "
             f"pairs). In {flips} of the {len(rows) // 2} pairs of twins the ground-truth routes "
-            f"differ.\n\n"
+            f"differ.{fused}\n\n"
             + markdown_table(["MoD planned on", "same gate as the ground truth: all pairs",
                               f"sense-dependent pairs ({dep['pairs']})"],
-                             [("EgoMoD, predicted from each clip", f"{ego:.1%}",
+                             [("EgoMoD, predicted from each clip" if args.fuse == 1 else
+                               f"EgoMoD, fused over {args.fuse} clips", f"{ego:.1%}",
                                f"{d_ego:.1%}"),
-                              ("Mean-MoD (clip-blind)", f"{mean:.1%}", f"{d_mean:.1%}")])
+                              ("Mean-MoD (clip-blind)", f"{mean:.1%}", f"{d_mean:.1%}"),
+                              (f"scene retrieval over the {len(ds.splits['train'])} training "
+                               f"scenes (no network)", f"{retr:.1%}", f"{d_retr:.1%}")])
             + "\n\nSense-dependent: the errand's ground-truth route differs between the scene "
             "and its reversed twin (a clip-blind MoD is right on at most half of those). "
             f"Target ≥ 80 % (all pairs). {time.perf_counter() - t0:.0f} s.")

@@ -1,4 +1,4 @@
-"""The paper's two baselines (§V-E, Table I): Mean-MoD and Local-StefMap.
+"""The paper's two baselines (§V-E, Table I), Mean-MoD and Local-StefMap, and a third reader.
 
 Both return predictions in the layout of :func:`egomod.train.targets_from_histograms` — a
 dict of float32 ``flow`` and ``entropy`` (K, H, W) in ``[0, 1]`` (``min(f / flow_scale, 1)``
@@ -12,6 +12,10 @@ decide whether its ECR is available in a scope. They go straight into
   every sample.
 * :class:`LocalStefMap` — after Molina et al. (2021): a MoD of the robot's *own* detections
   during the clip, kept only inside its field of view, and nothing outside it.
+* :class:`SceneRetrieval` — not in the paper: which training scenes does the clip look like?
+  A Bayesian posterior over the training scenes from the clip's detections, and their MoDs
+  weighted by it. A clip reader without a network, to compare EgoMoD's reading against
+  (``benchmarks/follow_the_clip.py``); it returns a MoD's histograms, not the layout above.
 """
 
 from __future__ import annotations
@@ -323,3 +327,115 @@ def _dataset_horizon(dataset, horizon_s: float) -> tuple[str, float, int]:
         )
     scale = float(dataset.manifest["normalisation"]["flow_scale"][f"{h:g}"])
     return cfg.horizon_key(h), scale, cfg.bins
+
+
+class SceneRetrieval:
+    """Scene retrieval: the training scenes' MoDs, weighted by how well each explains the clip.
+
+    Each training scene ``s`` has a MoD: the mean over its clips of their future histograms,
+    ``H_s`` (rows, cols, B). Read as a per-cell heading distribution ``p_s(b | c)`` — the
+    histogram blurred over ``blur_m`` and mixed, with ``prior_weight`` pseudo-counts, with the
+    site's mean distribution where the scene itself saw little — it gives each of the clip's
+    detections a likelihood. The posterior over the scenes,
+
+        w_s ∝ exp(τ · Σ_d log p_s(b_d | c_d))      (uniform prior over the scenes),
+
+    weights their MoDs: the prediction is ``Σ_s w_s H_s``. ``τ = 1`` is plain Bayes with the
+    detections independent (one person seen in several frames counts several times; ``τ < 1``
+    tempers that); without detections, or with ``τ = 0``, it is the plain mean of the scenes'
+    MoDs. It needs what EgoMoD's world preset needs: the training scenes' targets and the
+    robot's person detections during the clip.
+
+    Parameters
+    ----------
+    blur_m : float
+        Gaussian blur of the scenes' histograms [m] (σ), >= 0.
+    tau : float
+        Likelihood temperature, >= 0.
+    prior_weight : float
+        Pseudo-counts of the site's mean heading distribution per cell, > 0.
+
+    Examples
+    --------
+    >>> ret = SceneRetrieval().fit_dataset(dataset, 10.0)          # doctest: +SKIP
+    >>> mod = ret.predict_mod(ego_rows)                            # doctest: +SKIP
+    """
+
+    _FLOOR = 1e-3
+    """A uniform pseudo-count per (cell, bin) on top, so that no heading is impossible."""
+
+    def __init__(self, *, blur_m: float = 1.0, tau: float = 1.0, prior_weight: float = 1.0):
+        for name, v, lo_ok in (("blur_m", blur_m, True), ("tau", tau, True),
+                               ("prior_weight", prior_weight, False)):
+            if (isinstance(v, bool) or not math.isfinite(float(v)) or float(v) < 0
+                    or (float(v) == 0 and not lo_ok)):
+                raise InvalidArgumentError(f"SceneRetrieval {name} must be finite and "
+                                           f"{'>=' if lo_ok else '>'} 0, got {v!r}")
+        self.blur_m, self.tau, self.prior_weight = float(blur_m), float(tau), float(prior_weight)
+        self.histograms: np.ndarray | None = None
+        self.grid: GridSpec | None = None
+        self._log_p: np.ndarray | None = None
+
+    def fit(self, histograms, grid: GridSpec) -> SceneRetrieval:
+        """Fit on the scenes' MoDs ``histograms`` (S, rows, cols, B), counts >= 0, on ``grid``."""
+        from scipy.ndimage import gaussian_filter
+
+        h = np.asarray(histograms, dtype=np.float64)
+        if not isinstance(grid, GridSpec):
+            raise InvalidArgumentError(f"grid must be a GridSpec, got {type(grid).__name__}")
+        if h.ndim != 4 or h.shape[1:3] != grid.shape or h.shape[-1] < 2 or len(h) < 1:
+            raise InvalidArgumentError(f"histograms must be (S >= 1, {grid.shape[0]}, "
+                                       f"{grid.shape[1]}, B >= 2), got {h.shape}")
+        if not np.all(np.isfinite(h)) or np.any(h < 0):
+            raise InvalidArgumentError("histograms must be finite and >= 0")
+        sigma = self.blur_m / grid.resolution
+        blurred = gaussian_filter(h, (0, sigma, sigma, 0)) if sigma > 0 else h
+        site = blurred.mean(axis=0)
+        site_p = site / np.maximum(site.sum(axis=-1, keepdims=True), 1e-300)
+        counts = blurred + self.prior_weight * site_p[None] + self._FLOOR
+        self._log_p = np.log(counts / counts.sum(axis=-1, keepdims=True)).astype(np.float32)
+        self.histograms, self.grid = h, grid
+        return self
+
+    def fit_dataset(self, dataset, horizon_s: float, *, scenes: Iterable[str] | None = None
+                    ) -> SceneRetrieval:
+        """Fit on a :class:`~egomod.sim.dataset.Dataset`: each scene's mean future histogram
+        over its clips, for ``horizon_s``; ``scenes`` defaults to the *train* scenes."""
+        key, _, _ = _dataset_horizon(dataset, horizon_s)
+        scenes = list(dataset.splits["train"] if scenes is None else scenes)
+        if not scenes:
+            raise InvalidArgumentError("SceneRetrieval.fit_dataset needs at least one scene")
+        return self.fit(np.stack([dataset.load_shard(s, [key])[key].mean(axis=0)
+                                  for s in scenes]), dataset.grid())
+
+    def posterior(self, ego_rows) -> np.ndarray:
+        """``(S,)`` weights of the training scenes given the clip's detections ``ego_rows``
+        (N, 4) ``(t [s], x [m], y [m], α [rad])``; rows off the grid are dropped."""
+        from egomod.mod import direction_bins
+
+        if self._log_p is None:
+            raise InvalidArgumentError("SceneRetrieval used before fit")
+        rows = np.asarray(ego_rows, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != 4 or not np.all(np.isfinite(rows)):
+            raise InvalidArgumentError(f"ego_rows must be finite (N, 4) rows (t, x, y, alpha), "
+                                       f"got shape {rows.shape}")
+        i, j = self.grid.world_to_cell(rows[:, 1], rows[:, 2])
+        ok = self.grid.in_bounds(i, j)
+        ll = np.zeros(len(self._log_p))
+        if ok.any() and self.tau > 0:
+            b = direction_bins(rows[ok, 3], self._log_p.shape[-1])
+            ll = self.tau * self._log_p[:, i[ok], j[ok], b].astype(np.float64).sum(axis=1)
+        w = np.exp(ll - ll.max())
+        return w / w.sum()
+
+    def predict_histograms(self, ego_rows) -> np.ndarray:
+        """The predicted MoD's histograms ``Σ_s w_s H_s``, (rows, cols, B) float64."""
+        return np.tensordot(self.posterior(ego_rows), self.histograms, axes=1)
+
+    def predict_mod(self, ego_rows) -> MapOfDynamics:
+        """The prediction as a :class:`~egomod.mod.MapOfDynamics`."""
+        return MapOfDynamics.from_histograms(self.predict_histograms(ego_rows), grid=self.grid,
+                                             metadata={"source": "scene retrieval",
+                                                       "blur_m": self.blur_m, "tau": self.tau,
+                                                       "prior_weight": self.prior_weight,
+                                                       "scenes": len(self.histograms)})

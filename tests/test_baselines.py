@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from egomod.baselines import LocalStefMap, MeanMoD
+from egomod.baselines import LocalStefMap, MeanMoD, SceneRetrieval
 from egomod.errors import InvalidArgumentError
 from egomod.grid import GridSpec
 from egomod.metrics import evaluate_maps
@@ -183,3 +183,70 @@ def test_baselines_on_a_generated_dataset(tiny):
     assert not math.isnan(evaluate_maps(m.predict(len(gt["flow"])), gt)["ecr"])
     with pytest.raises(InvalidArgumentError, match="horizon_s"):
         LocalStefMap.for_dataset(tiny, 7.0)
+
+
+# ------------------------------------------------------------------ scene retrieval
+def _two_scenes():
+    """A 1 × 2 grid (1 m cells): scene A saw 3 people walk east in cell 0, scene B 3 west."""
+    grid = GridSpec(origin=(0.0, 0.0), resolution=1.0, shape=(1, 2))
+    h = np.zeros((2, 1, 2, 8))
+    h[0, 0, 0, 0] = 3.0  # bin 0: east
+    h[1, 0, 0, 4] = 3.0  # bin 4: west
+    return h, grid
+
+
+def test_scene_retrieval_posterior_by_hand():
+    h, grid = _two_scenes()
+    ret = SceneRetrieval(blur_m=0.0, tau=1.0, prior_weight=1.0).fit(h, grid)
+    # cell 0's site distribution is half east, half west; a 1e-3 floor on every bin:
+    # p_A(east) = (3 + 0.5 + 0.001) / (3 + 1 + 0.008), p_B(east) = (0.5 + 0.001) / 4.008
+    pa, pb = 3.501 / 4.008, 0.501 / 4.008
+    east = [[0.0, 0.5, 0.5, 0.0]]  # (t, x, y, alpha): in cell 0, heading east
+    np.testing.assert_allclose(ret.posterior(east), [pa / (pa + pb), pb / (pa + pb)])
+    two = [[0.0, 0.5, 0.5, 0.0], [0.2, 0.5, 0.5, 0.1]]
+    np.testing.assert_allclose(ret.posterior(two), [pa**2 / (pa**2 + pb**2),
+                                                    pb**2 / (pa**2 + pb**2)])
+    hist = ret.predict_histograms(east)
+    np.testing.assert_allclose(hist[0, 0, [0, 4]], [3 * pa / (pa + pb), 3 * pb / (pa + pb)])
+    # a west walker reads scene B; no detections, one off the grid, or tau 0: no preference
+    assert ret.posterior([[0.0, 0.5, 0.5, np.pi]])[1] == pytest.approx(pa / (pa + pb))
+    for rows in (np.zeros((0, 4)), [[0.0, 5.0, 0.5, 0.0]]):
+        np.testing.assert_allclose(ret.posterior(rows), [0.5, 0.5])
+    flat = SceneRetrieval(blur_m=0.0, tau=0.0).fit(h, grid)
+    np.testing.assert_allclose(flat.posterior(east), [0.5, 0.5])
+    half = SceneRetrieval(blur_m=0.0, tau=0.5).fit(h, grid)
+    np.testing.assert_allclose(half.posterior(east)[0], pa**0.5 / (pa**0.5 + pb**0.5))
+    mod = ret.predict_mod([[0.0, 0.5, 0.5, np.pi]])
+    assert mod.valid[0, 0] and not mod.valid[0, 1]
+    assert math.atan2(mod.direction[0, 0, 1], mod.direction[0, 0, 0]) == pytest.approx(math.pi)
+
+
+def test_scene_retrieval_refuses_bad_input():
+    h, grid = _two_scenes()
+    with pytest.raises(InvalidArgumentError, match="before fit"):
+        SceneRetrieval().posterior(np.zeros((0, 4)))
+    with pytest.raises(InvalidArgumentError, match="blur_m"):
+        SceneRetrieval(blur_m=-1.0)
+    with pytest.raises(InvalidArgumentError, match="prior_weight"):
+        SceneRetrieval(prior_weight=0.0)
+    with pytest.raises(InvalidArgumentError, match=r"\(S >= 1, 1, 2, B >= 2\)"):
+        SceneRetrieval().fit(h[:, :, :1], grid)
+    with pytest.raises(InvalidArgumentError, match="finite and >= 0"):
+        SceneRetrieval().fit(-h, grid)
+    ret = SceneRetrieval().fit(h, grid)
+    with pytest.raises(InvalidArgumentError, match=r"\(N, 4\)"):
+        ret.posterior([[0.5, 0.5, 0.0]])
+
+
+def test_scene_retrieval_on_a_generated_dataset(tiny):
+    T = 5.0
+    key = tiny.config.horizon_key(T)
+    train = tiny.splits["train"]
+    ret = SceneRetrieval().fit_dataset(tiny, T)
+    assert ret.histograms.shape == (len(train), *tiny.grid().shape, tiny.config.bins)
+    np.testing.assert_allclose(ret.histograms[0], tiny.load_shard(train[0], [key])[key].mean(0))
+    sh = tiny.load_shard(tiny.test_scene, ["ego", "ego_offsets"])
+    w = ret.posterior(sh["ego"][sh["ego_offsets"][0]:sh["ego_offsets"][1]])
+    assert w.shape == (len(train),) and w.sum() == pytest.approx(1.0) and np.all(w >= 0)
+    mod = ret.predict_mod(sh["ego"])
+    assert mod.grid.shape == tiny.grid().shape and mod.metadata["scenes"] == len(train)
