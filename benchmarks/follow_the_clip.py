@@ -111,6 +111,12 @@ def fuse_maps(maps: list[dict]) -> dict:
     return {"flow": flow, "entropy": entropy, "direction": d}
 
 
+def _count_agreement(pred: list[str], gt: list[str], into: list[int]) -> None:
+    """Add 1 to ``into[e]`` for every errand ``e`` whose predicted gate is the ground truth's."""
+    for e, (p, g) in enumerate(zip(pred, gt, strict=True)):
+        into[e] += int(p == g)
+
+
 def evaluate_set(ds, scenes, predictor, mean_mod, horizon_s, truth, *, min_people, site,
                  errands, gates, fuse: int = 1, retrieval=None) -> list[dict]:
     """One row per scene of ``scenes`` (the test scenes of ``ds``, or every twin)."""
@@ -135,24 +141,23 @@ def evaluate_set(ds, scenes, predictor, mean_mod, horizon_s, truth, *, min_peopl
         by_model = [0] * len(errands)
         by_retrieval = [0] * len(errands)
         off = sh["ego_offsets"]
+        maps: dict[int, dict] = {}  # the network's maps of each clip, once: windows overlap
         for k in clips:
             window = order[rank[k] - fuse + 1:rank[k] + 1]
             if fuse == 1:
                 mod = predictor.predict(None, sh["poses"][k], tokens=tokens[k])
             else:
+                for j in window:
+                    if j not in maps:
+                        maps[j] = predictor.predict_maps(None, sh["poses"][j], tokens=tokens[j])
                 mod = mod_from_normalised(
-                    fuse_maps([predictor.predict_maps(None, sh["poses"][j], tokens=tokens[j])
-                               for j in window]),
-                    grid=predictor.grid, normalisation=predictor.checkpoint["normalisation"],
-                    bins=predictor.bins)
-            pred = routes(site, mod, errands, gates)
-            for e, (p, g) in enumerate(zip(pred, gt, strict=True)):
-                by_model[e] += int(p == g)
+                    fuse_maps([maps[j] for j in window]), grid=predictor.grid,
+                    normalisation=predictor.checkpoint["normalisation"], bins=predictor.bins)
+            _count_agreement(routes(site, mod, errands, gates), gt, by_model)
             if retrieval is not None:
                 ego = np.concatenate([sh["ego"][off[j]:off[j + 1]] for j in window])
-                pred = routes(site, retrieval.predict_mod(ego), errands, gates)
-                for e, (p, g) in enumerate(zip(pred, gt, strict=True)):
-                    by_retrieval[e] += int(p == g)
+                _count_agreement(routes(site, retrieval.predict_mod(ego), errands, gates), gt,
+                                 by_retrieval)
         by_mean = [int(p == g) * int(len(clips)) for p, g in zip(mean_routes, gt, strict=True)]
         rows.append({"scene": s, "gt_routes": gt, "clips": int(len(clips)),
                      "pairs": int(len(clips)) * len(errands),

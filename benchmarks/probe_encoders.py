@@ -54,7 +54,6 @@ def main() -> int:
         GEOMETRY_CLASSES,
         RANGE_CLASSES,
         RANGE_EDGES,
-        geometry_class,
         probe,
     )
     from egomod.sim.dataset import Dataset
@@ -80,11 +79,8 @@ def main() -> int:
             if features == "pooled":
                 geometry[name] = result.by_geometry
         timings.append(f"{name} {time.perf_counter() - t:.0f} s")
-    test = np.concatenate([truth[s] for s in split["test"]])
-    test = test[test[:, 2] > 0]
-    cls = geometry_class(test[:, 4], test[:, 5])
-    pairs = {c: int(sum(((cls == c) & (np.abs(test[:, a]) > 0.3)).sum() for a in (0, 1)))
-             for c in GEOMETRY_CLASSES}
+    first = next(iter(geometry.values()))  # the pair counts are the same for every encoder
+    pairs = {c: first[c][1] for c in GEOMETRY_CLASSES}
     total = sum(pairs.values())
     geo_rows = [(c, pairs[c], f"{pairs[c] / total:.0%}",
                  *(f"{geometry[e][c][0]:.3f}" for e in geometry)) for c in GEOMETRY_CLASSES]

@@ -230,6 +230,26 @@ def sign_accuracy(pred: np.ndarray, truth: np.ndarray, axis: int,
     return acc, int(keep.sum()), float(max(np.mean(t > 0), np.mean(t < 0)))
 
 
+def accuracy_by_geometry(pred: np.ndarray, truth: np.ndarray,
+                         min_component: float = DEFAULT_MIN_COMPONENT) -> dict:
+    """Sign accuracy per :data:`GEOMETRY_CLASSES` label, both axes pooled.
+
+    ``pred`` (K, 2) predicted velocities, ``truth`` (K, 6) :func:`visible_motion` rows. A
+    (clip, axis) pair counts where the true component exceeds ``min_component``. Returns label
+    → ``(accuracy, pairs)`` (accuracy NaN for a class without pairs).
+    """
+    cls = geometry_class(truth[:, 4], truth[:, 5])
+    out = {}
+    for name in GEOMETRY_CLASSES:
+        hits = []
+        for axis in (0, 1):
+            keep = (cls == name) & (np.abs(truth[:, axis]) > min_component)
+            hits.append(np.sign(pred[keep, axis]) == np.sign(truth[keep, axis]))
+        hits = np.concatenate(hits)
+        out[name] = (float(hits.mean()) if len(hits) else math.nan, len(hits))
+    return out
+
+
 def fit_and_score(train, val, test, min_component: float = DEFAULT_MIN_COMPONENT):
     """Ridge from features to the (v_x, v_y) truth: fitted on ``train``, its penalty (of
     :data:`RIDGE_LAMBDAS`) the best mean sign accuracy on ``val``; each an ``(x, y)`` pair
@@ -279,16 +299,8 @@ def probe(dataset, encoder, truth: dict[str, np.ndarray], *,
     ew = sign_accuracy(pred, ys, 0, min_component)
     ss_res = float(((pred - ys) ** 2).sum())
     ss_tot = float(((ys - ys.mean(axis=0)) ** 2).sum())
-    by_geometry = {}
-    if test_truth.shape[1] >= 6:
-        cls = geometry_class(test_truth[:, 4], test_truth[:, 5])
-        for name in GEOMETRY_CLASSES:
-            hits = []
-            for axis in (0, 1):
-                keep = (cls == name) & (np.abs(ys[:, axis]) > min_component)
-                hits.append(np.sign(pred[keep, axis]) == np.sign(ys[keep, axis]))
-            hits = np.concatenate(hits)
-            by_geometry[name] = (float(hits.mean()) if len(hits) else math.nan, len(hits))
+    by_geometry = (accuracy_by_geometry(pred, test_truth, min_component)
+                   if test_truth.shape[1] >= 6 else {})
     return ProbeResult(encoder=encoder.name, features=features, ns_accuracy=ns[0], ns_clips=ns[1],
                        ew_accuracy=ew[0], ew_clips=ew[1], ns_majority=ns[2], ew_majority=ew[2],
                        r2=1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan, ridge_lambda=lam,
@@ -305,8 +317,8 @@ class DirectionLikelihood:
     A clip's score is the sum over its detections of ``log p₊(bin | cell) − log p₋(bin |
     cell)``; ``> 0`` reads ``+1``. Detections are treated as independent (one person seen in
     eight frames counts eight times), so the score ranks clips; it is not a calibrated
-    log-odds. It reads the detections the way a MoD is built (per-cell heading histograms),
-    which makes it the natural upper reference for a network reading the same tokens.
+    log-odds. It reads the detections the way a MoD is built (per-cell heading histograms): a
+    reference for a network reading the same tokens.
 
     Parameters
     ----------
@@ -334,10 +346,12 @@ class DirectionLikelihood:
             raise InvalidArgumentError(f"alpha must be > 0, got {self.alpha!r}")
         self._llr = None
 
-    def _cells(self, det: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _cells(self, det: np.ndarray, shape: tuple[int, int]
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Row, column and heading bin of each detection on a grid of ``shape`` cells."""
         from egomod.mod import direction_bins
 
-        h, w = self._llr.shape[:2]
+        h, w = shape
         j = np.clip(np.floor((det[:, 0] - self._origin[0]) / self.cell), 0, w - 1).astype(int)
         i = np.clip(np.floor((det[:, 1] - self._origin[1]) / self.cell), 0, h - 1).astype(int)
         return i, j, direction_bins(det[:, 2], self.bins)
@@ -360,10 +374,9 @@ class DirectionLikelihood:
         allp = np.concatenate(pts[1] + pts[-1])
         self._origin = allp[:, :2].min(axis=0) - self.cell
         w, h = (np.floor((allp[:, :2].max(axis=0) - self._origin) / self.cell) + 2).astype(int)
-        self._llr = np.zeros((h, w, self.bins))
         logp = {}
         for y in (1, -1):
-            i, j, b = self._cells(np.concatenate(pts[y]))
+            i, j, b = self._cells(np.concatenate(pts[y]), (h, w))
             counts = np.zeros((h, w, self.bins))
             np.add.at(counts, (i, j, b), 1.0)
             if self.blur:
@@ -380,5 +393,5 @@ class DirectionLikelihood:
         det = np.asarray(detections, dtype=np.float64).reshape(-1, 3)
         if not len(det):
             return 0.0
-        i, j, b = self._cells(det)
+        i, j, b = self._cells(det, self._llr.shape[:2])
         return float(self._llr[i, j, b].sum())

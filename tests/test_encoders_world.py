@@ -214,6 +214,22 @@ def test_view_geometry_and_its_classes_by_hand():
     assert set(labels.tolist()) - {""} <= set(GEOMETRY_CLASSES)
 
 
+def test_accuracy_by_geometry_by_hand():
+    from egomod.probe import GEOMETRY_CLASSES, accuracy_by_geometry
+
+    # rows (v_x, v_y, n, people, radial, range): two radial near clips, one oblique far
+    truth = np.array([[0.0, 1.0, 5, 1, 0.95, 2.0],    # N/S pair only
+                      [-0.5, -0.6, 5, 1, 0.95, 3.0],  # both axes count
+                      [0.1, 0.5, 5, 1, 0.2, 9.0]])    # N/S only (|v_x| 0.1 <= 0.3)
+    pred = np.array([[0.0, 0.2], [0.4, -0.1], [0.0, -0.3]])
+    got = accuracy_by_geometry(pred, truth, 0.3)
+    assert set(got) == set(GEOMETRY_CLASSES)
+    assert got["radial, near < 4 m"] == (pytest.approx(2 / 3), 3)  # right, wrong (x), right
+    assert got["oblique, far > 7 m"] == (0.0, 1)
+    acc, n = got["radial, mid 4-7 m"]
+    assert n == 0 and np.isnan(acc)
+
+
 def test_direction_likelihood_exact_case_and_a_known_signal():
     from egomod.errors import InvalidArgumentError
     from egomod.probe import DirectionLikelihood
