@@ -253,10 +253,25 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _config_file(cls, path, what: str) -> dict:
+    """The keys a ``--config`` YAML sets, checked against ``cls`` (an unknown key or a bad
+    value is a one-line error naming the file).
+
+    Only those keys, not the resolved config: defaults that depend on the command line (a
+    family's 60 clips 3 s apart, a preset's encoder and epochs) must resolve after the
+    command-line options are applied, not from the file's settings alone.
+    """
+    from egomod.config import load_yaml_mapping
+
+    raw = load_yaml_mapping(path, what=what)
+    cls.from_dict(raw, where=str(path))
+    return dict(raw)
+
+
 def _cmd_train(args) -> int:
     from egomod.train import TrainConfig, train
 
-    cfg = TrainConfig.from_yaml(args.config).to_dict() if args.config else {}
+    cfg = _config_file(TrainConfig, args.config, "train config") if args.config else {}
     for key, val in (("horizon_s", args.horizon), ("preset", args.preset),
                      ("epochs", args.epochs), ("batch_size", args.batch_size), ("lr", args.lr),
                      ("seed", args.seed)):
@@ -502,7 +517,7 @@ def _cmd_simulate(args) -> int:
         return 0
     from egomod.sim.dataset import DatasetConfig, generate
 
-    cfg = DatasetConfig.from_yaml(args.config).to_dict() if args.config else {}
+    cfg = _config_file(DatasetConfig, args.config, "dataset config") if args.config else {}
     cfg["site"] = args.site or cfg.get("site") or "hospital"
     if args.scenes:
         cfg["scenes"] = args.scenes

@@ -147,3 +147,62 @@ def test_vjepa2_without_transformers_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "transformers", None)  # import fails as if absent
     with pytest.raises(ConfigError, match=r'pip install -e "\.\[vjepa2\]"'):
         _vjepa2_model_class()
+
+
+class _Stop(Exception):
+    """Raised by the stand-ins below once they hold the config the command built."""
+
+
+@pytest.mark.parametrize("extra, clips, stride", [
+    (["--family", "3"], 60, 3.0),  # a family's defaults, though the file names no family
+    (["--scenes", "office_base"], 185, 1.5),  # the site's own scenes
+    (["--family", "3", "--clips-per-scene", "7"], 7, 3.0),
+])
+def test_simulate_config_file_leaves_family_defaults_to_the_command_line(
+        tmp_path, monkeypatch, extra, clips, stride):
+    """A --config YAML that does not set the clip spacing must not freeze the non-family
+    defaults (185 clips 1.5 s apart) before --family is applied."""
+    import egomod.sim.dataset as dataset
+
+    seen = {}
+
+    def fake_generate(config, out, **kw):
+        seen["config"] = config
+        raise _Stop
+
+    monkeypatch.setattr(dataset, "generate", fake_generate)
+    cfg = tmp_path / "cam.yaml"
+    cfg.write_text("site: office\ncamera: {width_px: 32, height_px: 32}\n")
+    with pytest.raises(_Stop):
+        main(["simulate", "--config", str(cfg), *extra, "--out", str(tmp_path / "o")])
+    c = seen["config"]
+    assert (c.clips_per_scene, c.clip_stride_s) == (clips, stride)
+    assert c.camera == {"width_px": 32, "height_px": 32}
+
+
+def test_train_config_file_leaves_preset_defaults_to_the_command_line(tmp_path, monkeypatch):
+    """`--preset world` with a --config YAML that sets no encoder trains on the world
+    preset's encoder (detections), not the cpu preset's (flowstats) frozen in from the file."""
+    import egomod.train as train_mod
+
+    seen = {}
+
+    def fake_train(data, out, config, **kw):
+        seen["config"] = config
+        raise _Stop
+
+    monkeypatch.setattr(train_mod, "train", fake_train)
+    cfg = tmp_path / "t.yaml"
+    cfg.write_text("batch_size: 4\n")
+    with pytest.raises(_Stop):
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--config",
+              str(cfg), "--preset", "world"])
+    c = seen["config"]
+    assert c.encoder == {"name": "detections"} and c.patch_dropout == 0.0
+    assert (c.epochs, c.lr, c.batch_size) == (20, 1e-3, 4)
+    # a key the file does set still wins over the preset's default
+    cfg.write_text("epochs: 2\nencoder: {name: flowstats}\n")
+    with pytest.raises(_Stop):
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--config",
+              str(cfg), "--preset", "world"])
+    assert seen["config"].epochs == 2 and seen["config"].encoder == {"name": "flowstats"}
