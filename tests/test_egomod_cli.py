@@ -150,7 +150,20 @@ def test_vjepa2_without_transformers_names_the_extra(monkeypatch):
 
 
 class _Stop(Exception):
-    """Raised by the stand-ins below once they hold the config the command built."""
+    """Raised by :func:`_capture`'s stand-in once it holds the config the command built."""
+
+
+def _capture(monkeypatch, module, name: str, position: int) -> dict:
+    """Replace ``module.name`` by a stand-in that records its positional argument
+    ``position`` (the config) in the returned dict and stops the command."""
+    seen = {}
+
+    def stand_in(*args, **kw):
+        seen["config"] = args[position]
+        raise _Stop
+
+    monkeypatch.setattr(module, name, stand_in)
+    return seen
 
 
 @pytest.mark.parametrize("extra, clips, stride", [
@@ -164,13 +177,7 @@ def test_simulate_config_file_leaves_family_defaults_to_the_command_line(
     defaults (185 clips 1.5 s apart) before --family is applied."""
     import egomod.sim.dataset as dataset
 
-    seen = {}
-
-    def fake_generate(config, out, **kw):
-        seen["config"] = config
-        raise _Stop
-
-    monkeypatch.setattr(dataset, "generate", fake_generate)
+    seen = _capture(monkeypatch, dataset, "generate", 0)
     cfg = tmp_path / "cam.yaml"
     cfg.write_text("site: office\ncamera: {width_px: 32, height_px: 32}\n")
     with pytest.raises(_Stop):
@@ -185,13 +192,7 @@ def test_train_config_file_leaves_preset_defaults_to_the_command_line(tmp_path, 
     preset's encoder (detections), not the cpu preset's (flowstats) frozen in from the file."""
     import egomod.train as train_mod
 
-    seen = {}
-
-    def fake_train(data, out, config, **kw):
-        seen["config"] = config
-        raise _Stop
-
-    monkeypatch.setattr(train_mod, "train", fake_train)
+    seen = _capture(monkeypatch, train_mod, "train", 2)
     cfg = tmp_path / "t.yaml"
     cfg.write_text("batch_size: 4\n")
     with pytest.raises(_Stop):
