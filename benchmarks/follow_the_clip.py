@@ -183,6 +183,9 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=None, help="write rows.json here")
     ap.add_argument("--no-append", action="store_true")
     args = ap.parse_args()
+    if args.fuse < 1:  # before the twins are simulated: a bad value costs nothing
+        print(f"follow_the_clip: --fuse must be >= 1, got {args.fuse}", file=sys.stderr)
+        return 2
 
     from egomod.baselines import MeanMoD, SceneRetrieval
     from egomod.maps import Site
@@ -207,9 +210,6 @@ def main() -> int:
     norm = {"flow_scale": ds.manifest["normalisation"]["flow_scale"][f"{args.horizon:g}"],
             "entropy_scale": ds.manifest["normalisation"]["entropy_scale"]}
     mean_mod = mod_from_normalised(mm, grid=ds.grid(), normalisation=norm, bins=ds.config.bins)
-    if args.fuse < 1:
-        print(f"follow_the_clip: --fuse must be >= 1, got {args.fuse}", file=sys.stderr)
-        return 2
     retrieval = SceneRetrieval().fit_dataset(ds, args.horizon)
     kw = dict(min_people=args.min_people, site=site.name, errands=spec["errands"], gates=gates,
               fuse=args.fuse, retrieval=retrieval)

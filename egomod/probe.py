@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from egomod.errors import DatasetError, InvalidArgumentError
+from egomod.grid import GridSpec
 
 DEFAULT_MIN_SPEED = 0.3
 """Walkers slower than this [m/s] do not count (standing, queueing)."""
@@ -346,15 +347,14 @@ class DirectionLikelihood:
             raise InvalidArgumentError(f"alpha must be > 0, got {self.alpha!r}")
         self._llr = None
 
-    def _cells(self, det: np.ndarray, shape: tuple[int, int]
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Row, column and heading bin of each detection on a grid of ``shape`` cells."""
+    def _cells(self, det: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Row, column and heading bin of each detection on the fitted grid (detections off
+        it are counted in its edge cells)."""
         from egomod.mod import direction_bins
 
-        h, w = shape
-        j = np.clip(np.floor((det[:, 0] - self._origin[0]) / self.cell), 0, w - 1).astype(int)
-        i = np.clip(np.floor((det[:, 1] - self._origin[1]) / self.cell), 0, h - 1).astype(int)
-        return i, j, direction_bins(det[:, 2], self.bins)
+        i, j = self._grid.world_to_cell(det[:, 0], det[:, 1])
+        return (np.clip(i, 0, self._grid.rows - 1), np.clip(j, 0, self._grid.cols - 1),
+                direction_bins(det[:, 2], self.bins))
 
     def fit(self, clips, labels) -> DirectionLikelihood:
         """Fit on ``clips`` (a sequence of ``(n_k, 3)`` arrays of ``(x [m], y [m], α [rad])``
@@ -372,11 +372,13 @@ class DirectionLikelihood:
         if not (pts[1] and pts[-1]):
             raise InvalidArgumentError("both labels need clips with detections to fit on")
         allp = np.concatenate(pts[1] + pts[-1])
-        self._origin = allp[:, :2].min(axis=0) - self.cell
-        w, h = (np.floor((allp[:, :2].max(axis=0) - self._origin) / self.cell) + 2).astype(int)
+        origin = allp[:, :2].min(axis=0) - self.cell  # one empty cell of margin each side
+        w, h = (np.floor((allp[:, :2].max(axis=0) - origin) / self.cell) + 2).astype(int)
+        self._grid = GridSpec(origin=(float(origin[0]), float(origin[1])),
+                              resolution=self.cell, shape=(int(h), int(w)))
         logp = {}
         for y in (1, -1):
-            i, j, b = self._cells(np.concatenate(pts[y]), (h, w))
+            i, j, b = self._cells(np.concatenate(pts[y]))
             counts = np.zeros((h, w, self.bins))
             np.add.at(counts, (i, j, b), 1.0)
             if self.blur:
@@ -393,5 +395,5 @@ class DirectionLikelihood:
         det = np.asarray(detections, dtype=np.float64).reshape(-1, 3)
         if not len(det):
             return 0.0
-        i, j, b = self._cells(det, self._llr.shape[:2])
+        i, j, b = self._cells(det)
         return float(self._llr[i, j, b].sum())
