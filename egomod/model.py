@@ -124,6 +124,17 @@ class ModelConfig:
         centre of the most likely bin. Direction accuracy scores that bin; a regressed
         ``(cos, sin)`` is the *mean* vector, whose angle in a cell with two opposite flows
         is nearly random. Not in the paper.
+    scene_components : int
+        ``K``: a linear *scene head* (0: off; needs ``prior`` and ``direction_bins``). The
+        training scenes' direction fields (per cell, the log-shares of the bins among their
+        clips' dominant directions) have principal components; a ridge regression, fitted in
+        closed form when training starts (:func:`egomod.train.fit_scene_head`) and stored in
+        the model like the prior, reads the clip's scene coefficients on the top ``K`` from
+        the flattened tokens and adds ``Σ_k ẑ_k · component_k`` to the direction logits. The
+        route through a circulation loop is decided where the clip's own future rarely
+        reaches; this carries what the clip says of the whole scene there, which the
+        transformer's pooled tokens do not (benchmarks/results/follow_the_clip). Not in the
+        paper.
     """
 
     map_shape: tuple[int, int]
@@ -147,6 +158,7 @@ class ModelConfig:
     token_skip: bool = False
     global_maps: int = 0
     direction_bins: int = 0
+    scene_components: int = 0
 
     def __post_init__(self) -> None:
         try:
@@ -215,6 +227,12 @@ class ModelConfig:
         if self.direction_bins and not self.gate:
             raise ConfigError("model config: direction_bins needs gate=True (its loss is the "
                               "gated loss's)")
+        if not (_is_int(self.scene_components) and self.scene_components >= 0):
+            raise ConfigError(f"model config: scene_components must be an integer >= 0, got "
+                              f"{self.scene_components!r}")
+        if self.scene_components and not (self.prior and self.direction_bins):
+            raise ConfigError("model config: scene_components needs prior=True and "
+                              "direction_bins (it corrects the prior's direction logits)")
         if not isinstance(self.pos_embed, bool):
             raise ConfigError(f"model config: pos_embed must be a bool, got {self.pos_embed!r}")
         object.__setattr__(self, "map_shape", shape)
@@ -330,7 +348,7 @@ class ModelConfig:
         d = asdict(self)
         for key, default in (("embed_dim", None), ("prior", False), ("gate", False),
                              ("token_skip", False), ("global_maps", 0),
-                             ("direction_bins", 0)):
+                             ("direction_bins", 0), ("scene_components", 0)):
             if d[key] == default:
                 del d[key]
         for key in ("map_shape", "pose_center", "decoder_channels"):
@@ -527,6 +545,12 @@ class EgoMoD(nn.Module):
             # atanh of (cos, sin), or the log-probabilities of the bins (direction_bins)
             self.register_buffer("prior_direction", torch.zeros(c.direction_bins or 2, h, w))
             self.register_buffer("prior_motion", torch.zeros(h, w))  # logit of P(motion)
+            if c.scene_components:  # the scene head (set_scene_head fills it; zero: off)
+                k, nd = c.scene_components, c.num_tokens * c.token_dim
+                self.register_buffer("scene_mean", torch.zeros(nd))
+                self.register_buffer("scene_scale", torch.ones(nd))
+                self.register_buffer("scene_weights", torch.zeros(nd, k))
+                self.register_buffer("scene_fields", torch.zeros(k, c.direction_bins, h, w))
             for head in (self.flow_head, self.entropy_head, self.direction_head,
                          self.motion_head):
                 if head is not None:  # start at the prior (tiny weights: no dead gradients)
@@ -581,6 +605,42 @@ class EgoMoD(nn.Module):
             if motion is None:
                 raise InvalidArgumentError("set_prior: a gated model needs the motion prior")
             self.prior_motion.copy_(torch.logit(t(motion, (h, w), "motion").clamp(eps, 1 - eps)))
+
+    @torch.no_grad()
+    def set_scene_head(self, *, mean, scale, weights, fields) -> None:
+        """Store the scene head (``config.scene_components`` = K; see
+        :func:`egomod.train.fit_scene_head`).
+
+        Parameters
+        ----------
+        mean, scale : array_like, shape (N·D,)
+            The flattened tokens are standardised as ``(x − mean) / scale`` (scale > 0).
+        weights : array_like, shape (N·D, K)
+            Ridge weights from the standardised tokens to the K scene coefficients.
+        fields : array_like, shape (K, B, H, W)
+            The components [nats], added to the direction logits with those coefficients.
+        """
+        c = self.config
+        if not c.scene_components:
+            raise InvalidArgumentError("set_scene_head: this model has no scene head "
+                                       "(config.scene_components is 0)")
+        h, w = c.map_shape
+        k, nd = c.scene_components, c.num_tokens * c.token_dim
+        for name, a, shape in (("mean", mean, (nd,)), ("scale", scale, (nd,)),
+                               ("weights", weights, (nd, k)),
+                               ("fields", fields, (k, c.direction_bins, h, w))):
+            a = torch.as_tensor(a, dtype=torch.float32, device=self.scene_mean.device)
+            if tuple(a.shape) != shape or not torch.isfinite(a).all():
+                raise InvalidArgumentError(f"set_scene_head: {name} must be finite with shape "
+                                           f"{shape}, got {tuple(a.shape)}")
+            if name == "scale" and not (a > 0).all():
+                raise InvalidArgumentError("set_scene_head: scale must be > 0")
+            getattr(self, f"scene_{name}").copy_(a)
+
+    def scene_coefficients(self, tokens: torch.Tensor) -> torch.Tensor:
+        """``(B, K)``: the scene head's coefficients of clips with ``tokens`` (B, N, D)."""
+        x = (tokens.reshape(tokens.shape[0], -1) - self.scene_mean) / self.scene_scale
+        return x @ self.scene_weights
 
     # ------------------------------------------------------------------ helpers
     def normalise_pose(self, pose: torch.Tensor) -> torch.Tensor:
@@ -688,6 +748,9 @@ class EgoMoD(nn.Module):
             f, e, d = f + glob[:, 0], e + glob[:, 1], d + glob[:, 2:2 + nd]
         if c.prior:
             f, e, d = f + self.prior_flow, e + self.prior_entropy, d + self.prior_direction
+        if c.scene_components:
+            d = d + torch.einsum("bk,kchw->bchw", self.scene_coefficients(tokens),
+                                 self.scene_fields)
         out = {"entropy": torch.sigmoid(e)}
         if c.direction_bins:
             out["direction_logits"] = d  # (B, nb, H, W)

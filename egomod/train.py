@@ -445,6 +445,110 @@ def fit_prior(data: TrainingData, idx, *, gated: bool, direction_bins: int = 0) 
     return out
 
 
+SCENE_HEAD_MAX_FEATURES = 16384
+"""Largest flattened token width ``N·D`` the scene head fits (its ridge solves a square system
+of that size: the world encoders' 256 × 16 = 4,096; a V-JEPA 2 clip's 3.2 million is not)."""
+
+SCENE_HEAD_LAMBDAS = (1e2, 1e3, 1e4, 1e5)
+"""Ridge penalties the scene head tries; the one with the lowest error on the validation
+scenes' coefficients is kept (1e4 without validation scenes)."""
+
+
+def scene_fields(data: TrainingData, idx, bins: int) -> tuple[np.ndarray, list]:
+    """``(S, B·H·W)`` direction fields of the scenes of samples ``idx``, and the scene names.
+
+    A scene's field is, per cell, the log-share of each of the ``bins`` bins among the dominant
+    directions of its samples' futures that see motion there, add-one smoothed (uniform where
+    none does): the scene-level counterpart of the direction prior (:func:`fit_prior`).
+    """
+    from egomod.metrics import direction_classes
+
+    idx = np.asarray(idx)
+    names = list(dict.fromkeys(data.scene[idx]))  # first-seen order
+    out = np.empty((len(names), bins) + data.valid.shape[1:])
+    for k, name in enumerate(names):
+        b = idx[data.scene[idx] == name]
+        cls = np.where(data.valid[b], direction_classes(data.direction[b], bins=bins), -1)
+        counts = np.ones(out.shape[1:])
+        for c in range(bins):
+            counts[c] += (cls == c).sum(axis=0)
+        out[k] = np.log(counts / counts.sum(axis=0, keepdims=True))
+    return out.reshape(len(names), -1), names
+
+
+def fit_scene_head(data: TrainingData, train_idx, val_idx, *, components: int, bins: int,
+                   lambdas=SCENE_HEAD_LAMBDAS) -> dict:
+    """Fit the scene head of ``ModelConfig.scene_components`` (closed form, like the prior).
+
+    1. The training scenes' direction fields (:func:`scene_fields`), centred over the ``S``
+       scenes, are decomposed ``U Σ Vᵀ``; the top ``K = components`` components, scaled to
+       one standard deviation of the scenes along each, are the head's ``fields``, and each
+       training sample's target is its scene's coefficients (unit variance over the scenes).
+    2. A ridge regression from the sample's flattened tokens (standardised over the training
+       samples) to those coefficients; ``λ`` from ``lambdas``, scored on the validation
+       scenes' own fields projected on the components.
+    3. The weights are rescaled so that each coefficient has unit variance over the training
+       samples: the ridge's shrunk estimate would barely move the logits, and the route
+       needs the decision (benchmarks/results/follow_the_clip).
+
+    Returns
+    -------
+    dict
+        ``mean``, ``scale`` (N·D,), ``weights`` (N·D, K), ``fields`` (K, B, H, W) for
+        :meth:`egomod.model.EgoMoD.set_scene_head`, and ``info``: ``lambda``, ``val_r2``
+        (per component, on the validation samples; empty without them), ``explained``
+        (share of the scenes' variance per component).
+
+    Raises
+    ------
+    ConfigError
+        ``K`` not below the number of training scenes, or tokens too wide
+        (:data:`SCENE_HEAD_MAX_FEATURES`).
+    """
+    train_idx, val_idx = np.asarray(train_idx), np.asarray(val_idx)
+    k = int(components)
+    n_feat = int(np.prod(data.tokens.shape[1:]))
+    if n_feat > SCENE_HEAD_MAX_FEATURES:
+        raise ConfigError(f"scene_components: the flattened tokens are {n_feat} wide, the "
+                          f"scene head fits at most {SCENE_HEAD_MAX_FEATURES} (a world encoder)")
+    fields, names = scene_fields(data, train_idx, bins)
+    if not 0 < k < len(names):
+        raise ConfigError(f"scene_components = {k} needs at least {max(k, 0) + 1} training "
+                          f"scenes (K components of their differences), the dataset has "
+                          f"{len(names)}")
+    centre = fields.mean(axis=0)
+    _, sv, vt = np.linalg.svd(fields - centre, full_matrices=False)
+    sd = sv[:k] / math.sqrt(len(names))  # one standard deviation of the scenes along each
+    sd = np.where(sd > 0, sd, 1.0)
+    coef = {n: (f - centre) @ vt[:k].T / sd for n, f in zip(names, fields, strict=True)}
+
+    x = data.tokens[train_idx].reshape(len(train_idx), -1).astype(np.float64)
+    mean = x.mean(axis=0)
+    scale = x.std(axis=0) + 1e-6
+    x = (x - mean) / scale
+    z = np.stack([coef[n] for n in data.scene[train_idx]])
+    gram, xtz = x.T @ x, x.T @ z
+    lam, r2 = 1e4, np.zeros(0)
+    if len(val_idx):
+        vf, vnames = scene_fields(data, val_idx, bins)
+        vcoef = {n: (f - centre) @ vt[:k].T / sd for n, f in zip(vnames, vf, strict=True)}
+        xv = (data.tokens[val_idx].reshape(len(val_idx), -1) - mean) / scale
+        zv = np.stack([vcoef[n] for n in data.scene[val_idx]])
+        best = math.inf
+        for cand in lambdas:
+            w = np.linalg.solve(gram + cand * np.eye(len(gram)), xtz)
+            err = ((xv @ w - zv) ** 2).mean(axis=0)
+            if err.mean() < best:
+                best, lam = float(err.mean()), float(cand)
+                r2 = 1.0 - err / np.maximum((zv ** 2).mean(axis=0), 1e-12)
+    w = np.linalg.solve(gram + lam * np.eye(len(gram)), xtz)
+    w /= np.maximum((x @ w).std(axis=0), 1e-12)
+    return {"mean": mean, "scale": scale, "weights": w,
+            "fields": (vt[:k] * sd[:, None]).reshape((k, bins) + data.valid.shape[1:]),
+            "info": {"lambda": lam, "val_r2": [float(v) for v in r2],
+                     "explained": [float(v) for v in (sv[:k] ** 2 / (sv ** 2).sum())]}}
+
+
 def _evaluate_loss(model, data: TrainingData, idx, batch_size, loss_cfg, device) -> dict:
     import torch
 
@@ -561,6 +665,12 @@ def train(
         if model_cfg.prior:  # the Mean-MoD of the train scenes: where the model starts
             model.set_prior(**fit_prior(data, train_idx, gated=model_cfg.gate,
                                         direction_bins=model_cfg.direction_bins))
+        scene_head = None
+        if model_cfg.scene_components:  # fitted once, like the prior, and stored in the model
+            scene_head = fit_scene_head(data, train_idx, val_idx,
+                                        components=model_cfg.scene_components,
+                                        bins=model_cfg.direction_bins)
+            model.set_scene_head(**{k: v for k, v in scene_head.items() if k != "info"})
         model = model.to(dist.device)
         opt = torch.optim.AdamW(model.parameters(), lr=config.lr, eps=config.adam_eps,
                                 weight_decay=config.weight_decay)
@@ -614,6 +724,8 @@ def train(
             "train": config.to_dict(),
             "git_sha": git_sha(),
         }
+        if scene_head is not None:
+            payload_base["scene_head"] = scene_head["info"]
         if dist.main:
             with atomic_write(out / "config.json", "w") as fh:
                 json.dump({k: v for k, v in payload_base.items()

@@ -197,3 +197,116 @@ def test_bad_world_options_are_one_line_config_errors():
         ModelConfig.preset("world", map_shape=SHAPE, direction_bins=1)
     with pytest.raises(ConfigError, match="global_maps must be an integer >= 0"):
         ModelConfig.preset("world", map_shape=SHAPE, global_maps=-1)
+
+
+# ---------------------------------------------------------------------- the scene head
+def _east_west_scenes(rng, per_scene=5, shape=(2, 3)):
+    """Six training and two validation scenes: every cell's flow goes east (bin 0 of 4) in
+    the "e" scenes and west (bin 2) in the "w" scenes; token feature [0, 0] says which (+1 /
+    −1, plus noise), every other feature is noise."""
+    names = [f"{s}{i}" for i in range(4) for s in "ew"]  # e0 w0 e1 w1 ... (val: e3, w3)
+    k = per_scene * len(names)
+    scene = np.repeat(names, per_scene)
+    east = np.char.startswith(scene.astype(str), "e")
+    direction = np.zeros((k, 2) + shape, np.float32)
+    direction[:, 0] = np.where(east, 1.0, -1.0)[:, None, None]
+    tokens = rng.normal(0.0, 0.1, (k, 4, 3)).astype(np.float32)
+    tokens[:, 0, 0] += np.where(east, 1.0, -1.0)
+    data = TrainingData(tokens=tokens, poses=np.zeros((k, 7)), flow=np.ones((k,) + shape),
+                        entropy=np.zeros((k,) + shape), direction=direction,
+                        valid=np.ones((k,) + shape, bool), fov=np.ones((k,) + shape, bool),
+                        scene=scene)
+    is_val = np.isin(scene, ["e3", "w3"])
+    return data, np.flatnonzero(~is_val), np.flatnonzero(is_val), east
+
+
+def test_fit_scene_head_by_hand():
+    from egomod.train import SCENE_HEAD_LAMBDAS, fit_scene_head, scene_fields
+
+    data, tr, va, east = _east_west_scenes(np.random.default_rng(0))
+    fields, names = scene_fields(data, tr, 4)
+    assert names[:2] == ["e0", "w0"] and fields.shape == (6, 4 * 2 * 3)
+    # an "e" scene: 5 of 5 samples in bin 0, add-one smoothed -> log(6/9) there, log(1/9) else
+    np.testing.assert_allclose(fields[0].reshape(4, 2, 3)[:, 1, 2],
+                               np.log([6 / 9, 1 / 9, 1 / 9, 1 / 9]))
+    # 30 training clips: the default penalties (made for thousands) would shrink it to nothing
+    head = fit_scene_head(data, tr, va, components=1, bins=4, lambdas=(0.1, 1e2, 1e4))
+    # the scenes differ along one direction only: east minus west, ± half of it per scene
+    assert head["info"]["explained"][0] == pytest.approx(1.0)
+    comp = head["fields"][0]  # (4, 2, 3)
+    half = np.log(6.0) / 2
+    np.testing.assert_allclose(np.abs(comp[[0, 2]]), half, rtol=1e-6)
+    np.testing.assert_allclose(comp[[1, 3]], 0.0, atol=1e-9)
+    np.testing.assert_allclose(comp[0], -comp[2], rtol=1e-9)
+    assert head["info"]["lambda"] == 0.1 and head["info"]["val_r2"][0] > 0.5
+    assert fit_scene_head(data, tr, va, components=1, bins=4)["info"]["lambda"] \
+        in SCENE_HEAD_LAMBDAS
+    no_val = fit_scene_head(data, tr, va[:0], components=1, bins=4)["info"]
+    assert no_val["lambda"] == 1e4 and no_val["val_r2"] == []
+    # held-out clips: the head raises east over west exactly for the "e" scene's clips
+    x = (data.tokens[va].reshape(len(va), -1) - head["mean"]) / head["scale"]
+    z = x @ head["weights"][:, 0]
+    lift = z * (comp[0, 0, 0] - comp[2, 0, 0])  # logit(east) - logit(west) it adds
+    assert np.all((lift > 0) == east[va])
+    # unit variance over the training clips (the decision, not the ridge's shrunk estimate)
+    ztr = ((data.tokens[tr].reshape(len(tr), -1) - head["mean"]) / head["scale"]
+           ) @ head["weights"]
+    assert ztr.std() == pytest.approx(1.0, rel=1e-6)
+
+
+def test_fit_scene_head_refuses_what_it_cannot_fit():
+    from egomod.errors import ConfigError
+    from egomod.train import fit_scene_head
+
+    data, tr, va, _ = _east_west_scenes(np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="scene_components = 6 needs at least 7 training "
+                                          "scenes.*has 6"):
+        fit_scene_head(data, tr, va, components=6, bins=4)
+    wide = TrainingData(**{**data.__dict__,
+                           "tokens": np.zeros((len(data), 2304, 8), np.float32)})
+    with pytest.raises(ConfigError, match="18432 wide"):
+        fit_scene_head(wide, tr, va, components=1, bins=4)
+
+
+def test_the_scene_head_adds_its_fields_to_the_direction_logits():
+    rng = np.random.default_rng(2)
+    m = world(scene_components=2)
+    m.set_prior(**prior_maps(rng, 8))
+    m.eval()
+    tok, pose = torch.randn(3, 16, 16), torch.zeros(3, 7)
+    with torch.no_grad():
+        before = m(tok, pose)["direction_logits"].numpy()  # zero weights: no effect yet
+    nd, (h, w) = 16 * 16, SHAPE
+    head = {"mean": rng.normal(size=nd), "scale": rng.uniform(0.5, 2.0, nd),
+            "weights": rng.normal(size=(nd, 2)) / 16, "fields": rng.normal(size=(2, 8, h, w))}
+    m.set_scene_head(**head)
+    with torch.no_grad():
+        after = m(tok, pose)["direction_logits"].numpy()
+    z = ((tok.numpy().reshape(3, -1) - head["mean"]) / head["scale"]) @ head["weights"]
+    np.testing.assert_allclose(after - before, np.einsum("bk,kchw->bchw", z, head["fields"]),
+                               atol=1e-4)
+    m2 = world(scene_components=2)  # the head lives in the state dict: a checkpoint carries it
+    m2.load_state_dict(m.state_dict())
+    m2.eval()
+    with torch.no_grad():
+        np.testing.assert_allclose(m2(tok, pose)["direction_logits"].numpy(), after)
+
+
+def test_bad_scene_head_options_are_one_line_errors():
+    from egomod.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="scene_components needs prior=True and direction_bins"):
+        ModelConfig.preset("world", map_shape=SHAPE, direction_bins=0, global_maps=0,
+                           scene_components=2)
+    with pytest.raises(ConfigError, match="scene_components must be an integer >= 0"):
+        ModelConfig.preset("world", map_shape=SHAPE, scene_components=-1)
+    with pytest.raises(InvalidArgumentError, match="has no scene head"):
+        world().set_scene_head(mean=0, scale=1, weights=0, fields=0)
+    with pytest.raises(InvalidArgumentError, match=r"weights must be finite with shape \(256, 2\)"):
+        world(scene_components=2).set_scene_head(mean=np.zeros(256), scale=np.ones(256),
+                                                  weights=np.zeros((256, 3)),
+                                                  fields=np.zeros((2, 8) + SHAPE))
+    with pytest.raises(InvalidArgumentError, match="scale must be > 0"):
+        world(scene_components=1).set_scene_head(mean=np.zeros(256), scale=np.zeros(256),
+                                                  weights=np.zeros((256, 1)),
+                                                  fields=np.zeros((1, 8) + SHAPE))

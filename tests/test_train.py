@@ -288,3 +288,39 @@ def test_a_prior_model_is_best_only_where_it_beats_its_prior(tiny_data, tmp_path
     else:  # no epoch did (a wild learning rate): best.pt is the untrained prior model
         assert best["epoch"] == -1 and best["history"] == []
     assert best["optimizer_state"] is None
+
+
+def test_a_scene_head_is_fitted_stored_and_used(tmp_path):
+    from egomod.encoders import load_features
+    from egomod.train import SCENE_HEAD_LAMBDAS
+
+    data = tmp_path / "office4"  # 2 train scenes, 1 val, 1 test
+    generate(DatasetConfig(site="office", scenes=("office_base", "office_sparse", "office_fast",
+                                                  "office_dense"),
+                           clips_per_scene=8, clip_stride_s=1.0, horizons_s=(3.0,),
+                           warmup_s=2.0, camera={"width_px": 32, "height_px": 32}),
+             data, progress=False)
+    run = tmp_path / "scene"
+    train(data, run, TrainConfig(horizon_s=3.0, preset="world", epochs=1, batch_size=4,
+                                 model={"scene_components": 1}), progress=False)
+    best = torch.load(run / "best.pt", map_location="cpu", weights_only=False)
+    info = best["scene_head"]  # the penalty chosen on the validation scene
+    assert info["lambda"] in SCENE_HEAD_LAMBDAS and len(info["val_r2"]) == 1
+    assert info["explained"] == [pytest.approx(1.0)]  # two scenes differ along one direction
+    fields = best["model_state"]["scene_fields"]
+    assert fields.shape[:2] == (1, 8) and float(fields.abs().max()) > 0
+    pred = Predictor.from_checkpoint(run / "best.pt")
+    scene = Dataset(data).splits["test"][0]
+    tokens = load_features(data, pred.encoder, scene)[0]
+    pose = Dataset(data).load_shard(scene, ["poses"])["poses"][0]
+    with_head = pred.predict_maps(None, pose, tokens=tokens)["direction_logits"]
+    z = pred.model.scene_coefficients(torch.from_numpy(tokens[None]))
+    pred.model.scene_fields.zero_()
+    without = pred.predict_maps(None, pose, tokens=tokens)["direction_logits"]
+    np.testing.assert_allclose(with_head - without,
+                               float(z[0, 0]) * fields[0].numpy(), atol=1e-4)
+    with pytest.raises(ConfigError, match="scene_components = 2 needs at least 3 training "
+                                          "scenes.*has 2"):
+        train(data, tmp_path / "too_many", TrainConfig(
+            horizon_s=3.0, preset="world", epochs=1, batch_size=4,
+            model={"scene_components": 2}), progress=False)
