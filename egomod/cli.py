@@ -197,6 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--batch-size", type=int, default=None)
     t.add_argument("--lr", type=_positive_float, default=None)
     t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--scene-components", type=int, default=None, metavar="K",
+                   help="world preset: add the scene head, the training scenes' top K "
+                   "principal direction fields read from the tokens (docs/model.md; default "
+                   "off)")
     t.add_argument("--resume", action="store_true", help="continue RUN_DIR/checkpoint.pt")
     t.add_argument("--force", action="store_true",
                    help="start over in a RUN_DIR that holds a run (its run files are removed)")
@@ -279,6 +283,8 @@ def _cmd_train(args) -> int:
             cfg[key] = val
     if args.encoder is not None:
         cfg["encoder"] = {"name": args.encoder}
+    if args.scene_components is not None:
+        cfg["model"] = {**(cfg.get("model") or {}), "scene_components": args.scene_components}
     if args.encoder_model_dir is not None:
         enc = cfg.get("encoder") or {}
         if enc.get("name") != "vjepa2":

@@ -207,3 +207,15 @@ def test_train_config_file_leaves_preset_defaults_to_the_command_line(tmp_path, 
         main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--config",
               str(cfg), "--preset", "world"])
     assert seen["config"].epochs == 2 and seen["config"].encoder == {"name": "flowstats"}
+
+
+def test_train_scene_components_joins_the_config_files_model_keys(tmp_path, monkeypatch):
+    import egomod.train as train_mod
+
+    seen = _capture(monkeypatch, train_mod, "train", 2)
+    cfg = tmp_path / "t.yaml"
+    cfg.write_text("model: {dropout: 0.0}\n")
+    with pytest.raises(_Stop):
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--config",
+              str(cfg), "--preset", "world", "--scene-components", "4"])
+    assert seen["config"].model == {"dropout": 0.0, "scene_components": 4}
