@@ -454,7 +454,7 @@ SCENE_HEAD_LAMBDAS = (1e2, 1e3, 1e4, 1e5)
 scenes' coefficients is kept (1e4 without validation scenes)."""
 
 
-def scene_fields(data: TrainingData, idx, bins: int) -> tuple[np.ndarray, list]:
+def scene_direction_fields(data: TrainingData, idx, bins: int) -> tuple[np.ndarray, list]:
     """``(S, B·H·W)`` direction fields of the scenes of samples ``idx``, and the scene names.
 
     A scene's field is, per cell, the log-share of each of the ``bins`` bins among the dominant
@@ -480,10 +480,11 @@ def fit_scene_head(data: TrainingData, train_idx, val_idx, *, components: int, b
                    lambdas=SCENE_HEAD_LAMBDAS) -> dict:
     """Fit the scene head of ``ModelConfig.scene_components`` (closed form, like the prior).
 
-    1. The training scenes' direction fields (:func:`scene_fields`), centred over the ``S``
-       scenes, are decomposed ``U Σ Vᵀ``; the top ``K = components`` components, scaled to
-       one standard deviation of the scenes along each, are the head's ``fields``, and each
-       training sample's target is its scene's coefficients (unit variance over the scenes).
+    1. The training scenes' direction fields (:func:`scene_direction_fields`), centred over
+       the ``S`` scenes, are decomposed ``U Σ Vᵀ``; the top ``K = components`` components,
+       scaled to one standard deviation of the scenes along each, are the head's ``fields``,
+       and each training sample's target is its scene's coefficients (unit variance over the
+       scenes).
     2. A ridge regression from the sample's flattened tokens (standardised over the training
        samples) to those coefficients; ``λ`` from ``lambdas``, scored on the validation
        scenes' own fields projected on the components.
@@ -511,7 +512,7 @@ def fit_scene_head(data: TrainingData, train_idx, val_idx, *, components: int, b
     if n_feat > SCENE_HEAD_MAX_FEATURES:
         raise ConfigError(f"scene_components: the flattened tokens are {n_feat} wide, the "
                           f"scene head fits at most {SCENE_HEAD_MAX_FEATURES} (a world encoder)")
-    fields, names = scene_fields(data, train_idx, bins)
+    fields, names = scene_direction_fields(data, train_idx, bins)
     if not 0 < k < len(names):
         raise ConfigError(f"scene_components = {k} needs at least {max(k, 0) + 1} training "
                           f"scenes (K components of their differences), the dataset has "
@@ -530,7 +531,7 @@ def fit_scene_head(data: TrainingData, train_idx, val_idx, *, components: int, b
     gram, xtz = x.T @ x, x.T @ z
     lam, r2 = 1e4, np.zeros(0)
     if len(val_idx):
-        vf, vnames = scene_fields(data, val_idx, bins)
+        vf, vnames = scene_direction_fields(data, val_idx, bins)
         vcoef = {n: (f - centre) @ vt[:k].T / sd for n, f in zip(vnames, vf, strict=True)}
         xv = (data.tokens[val_idx].reshape(len(val_idx), -1) - mean) / scale
         zv = np.stack([vcoef[n] for n in data.scene[val_idx]])

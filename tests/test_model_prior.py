@@ -221,10 +221,10 @@ def _east_west_scenes(rng, per_scene=5, shape=(2, 3)):
 
 
 def test_fit_scene_head_by_hand():
-    from egomod.train import SCENE_HEAD_LAMBDAS, fit_scene_head, scene_fields
+    from egomod.train import SCENE_HEAD_LAMBDAS, fit_scene_head, scene_direction_fields
 
     data, tr, va, east = _east_west_scenes(np.random.default_rng(0))
-    fields, names = scene_fields(data, tr, 4)
+    fields, names = scene_direction_fields(data, tr, 4)
     assert names[:2] == ["e0", "w0"] and fields.shape == (6, 4 * 2 * 3)
     # an "e" scene: 5 of 5 samples in bin 0, add-one smoothed -> log(6/9) there, log(1/9) else
     np.testing.assert_allclose(fields[0].reshape(4, 2, 3)[:, 1, 2],
