@@ -133,8 +133,8 @@ class ModelConfig:
         the flattened tokens and adds ``Σ_k ẑ_k · component_k`` to the direction logits. The
         route through a circulation loop is decided where the clip's own future rarely
         reaches; this carries what the clip says of the whole scene there, which the
-        transformer's pooled tokens do not (benchmarks/results/follow_the_clip). Not in the
-        paper.
+        transformer's pooled tokens did not in our runs (benchmarks/results/follow_the_clip).
+        Not in the paper.
     """
 
     map_shape: tuple[int, int]
