@@ -254,6 +254,17 @@ def test_fit_scene_head_by_hand():
     assert ztr.std() == pytest.approx(1.0, rel=1e-6)
 
 
+def test_a_feature_the_training_clips_never_show_gets_no_weight():
+    """A token channel that is 0 in every training clip (nobody ever seen there) must not
+    move the head when a test clip lights it up: its ridge weight is exactly 0."""
+    from egomod.train import fit_scene_head
+
+    data, tr, va, _ = _east_west_scenes(np.random.default_rng(0))
+    data.tokens[:, 3, 2] = 0.0
+    head = fit_scene_head(data, tr, va, components=1, bins=4)
+    assert np.all(head["weights"].reshape(4, 3, 1)[3, 2] == 0.0)
+
+
 def test_fit_scene_head_refuses_what_it_cannot_fit():
     from egomod.errors import ConfigError
     from egomod.train import fit_scene_head
