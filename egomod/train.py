@@ -432,17 +432,23 @@ def fit_prior(data: TrainingData, idx, *, gated: bool, direction_bins: int = 0) 
                                  where=seen[None])
     out["motion"] = n / k
     if direction_bins:
-        from egomod.metrics import direction_classes
-
-        counts = np.ones((direction_bins, h, w))  # add-one smoothing
-        for s in range(0, len(idx), 256):
-            b = idx[s:s + 256]
-            cls = direction_classes(data.direction[b], bins=direction_bins)  # (k, H, W)
-            cls = np.where(data.valid[b], cls, -1)
-            for c in range(direction_bins):
-                counts[c] += (cls == c).sum(axis=0)
-        out["direction"] = counts / counts.sum(axis=0, keepdims=True)
+        out["direction"] = dominant_bin_shares(data, idx, direction_bins)
     return out
+
+
+def dominant_bin_shares(data: TrainingData, idx, bins: int) -> np.ndarray:
+    """``(bins, H, W)``: per cell, the share of each bin among the dominant directions of the
+    samples ``idx`` that see motion there, add-one smoothed (uniform where none does)."""
+    from egomod.metrics import direction_classes
+
+    idx = np.asarray(idx)
+    counts = np.ones((bins,) + data.valid.shape[1:])  # add-one smoothing
+    for s in range(0, len(idx), 256):  # chunks: the arrays are (K, H, W) each
+        b = idx[s:s + 256]
+        cls = np.where(data.valid[b], direction_classes(data.direction[b], bins=bins), -1)
+        for c in range(bins):
+            counts[c] += (cls == c).sum(axis=0)
+    return counts / counts.sum(axis=0, keepdims=True)
 
 
 SCENE_HEAD_MAX_FEATURES = 16384
@@ -457,23 +463,14 @@ scenes' coefficients is kept (1e4 without validation scenes)."""
 def scene_direction_fields(data: TrainingData, idx, bins: int) -> tuple[np.ndarray, list]:
     """``(S, B·H·W)`` direction fields of the scenes of samples ``idx``, and the scene names.
 
-    A scene's field is, per cell, the log-share of each of the ``bins`` bins among the dominant
-    directions of its samples' futures that see motion there, add-one smoothed (uniform where
-    none does): the scene-level counterpart of the direction prior (:func:`fit_prior`).
+    A scene's field is the log of :func:`dominant_bin_shares` over its own samples: the
+    scene-level counterpart of the direction prior (:func:`fit_prior`).
     """
-    from egomod.metrics import direction_classes
-
     idx = np.asarray(idx)
     names = list(dict.fromkeys(data.scene[idx]))  # first-seen order
-    out = np.empty((len(names), bins) + data.valid.shape[1:])
-    for k, name in enumerate(names):
-        b = idx[data.scene[idx] == name]
-        cls = np.where(data.valid[b], direction_classes(data.direction[b], bins=bins), -1)
-        counts = np.ones(out.shape[1:])
-        for c in range(bins):
-            counts[c] += (cls == c).sum(axis=0)
-        out[k] = np.log(counts / counts.sum(axis=0, keepdims=True))
-    return out.reshape(len(names), -1), names
+    fields = [np.log(dominant_bin_shares(data, idx[data.scene[idx] == n], bins)).ravel()
+              for n in names]
+    return np.stack(fields), names
 
 
 def fit_scene_head(data: TrainingData, train_idx, val_idx, *, components: int, bins: int,
@@ -521,7 +518,11 @@ def fit_scene_head(data: TrainingData, train_idx, val_idx, *, components: int, b
     _, sv, vt = np.linalg.svd(fields - centre, full_matrices=False)
     sd = sv[:k] / math.sqrt(len(names))  # one standard deviation of the scenes along each
     sd = np.where(sd > 0, sd, 1.0)
-    coef = {n: (f - centre) @ vt[:k].T / sd for n, f in zip(names, fields, strict=True)}
+
+    def coefficients(f, n):  # each scene's coefficients on the components, by name
+        return dict(zip(n, (f - centre) @ vt[:k].T / sd, strict=True))
+
+    coef = coefficients(fields, names)
 
     x = data.tokens[train_idx].reshape(len(train_idx), -1).astype(np.float64)
     mean = x.mean(axis=0)
@@ -531,8 +532,7 @@ def fit_scene_head(data: TrainingData, train_idx, val_idx, *, components: int, b
     gram, xtz = x.T @ x, x.T @ z
     lam, r2 = 1e4, np.zeros(0)
     if len(val_idx):
-        vf, vnames = scene_direction_fields(data, val_idx, bins)
-        vcoef = {n: (f - centre) @ vt[:k].T / sd for n, f in zip(vnames, vf, strict=True)}
+        vcoef = coefficients(*scene_direction_fields(data, val_idx, bins))
         xv = (data.tokens[val_idx].reshape(len(val_idx), -1) - mean) / scale
         zv = np.stack([vcoef[n] for n in data.scene[val_idx]])
         best = math.inf
