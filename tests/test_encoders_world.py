@@ -16,7 +16,7 @@ from egomod.encoders import (
     make_encoder,
 )
 from egomod.encoders.world import WorldTokens
-from egomod.errors import InvalidArgumentError
+from egomod.errors import ConfigError, InvalidArgumentError
 from egomod.probe import sign_accuracy
 from egomod.sim.camera import pose_from_xy_yaw
 
@@ -87,6 +87,14 @@ def test_world_encoders_refuse_frames_alone_and_bad_inputs():
                             "frame_poses": still_poses(7.0, 4.5, 0.0)[None]})
 
 
+def test_egoflow_residual_test_is_checked_and_keys_the_cache():
+    with pytest.raises(ConfigError, match="residual_test must be one of .* got 'any'"):
+        make_encoder("egoflow", site="office", residual_test="any")
+    assert make_encoder("egoflow", site="office").config["residual_test"] == "either"
+    assert (cache_key(make_encoder("egoflow", site="office", residual_test="both"))
+            != cache_key(make_encoder("egoflow", site="office")))
+
+
 def test_versions_enter_the_cache_key():
     enc = make_encoder("detections", site="office")
     key = cache_key(enc)
@@ -98,13 +106,16 @@ def test_versions_enter_the_cache_key():
     assert cache_key(make_encoder("detections", site="office")) == key
 
 
-def test_egoflow_finds_a_walker_crossing_in_front_of_a_still_robot():
+@pytest.mark.parametrize("test", ["either", "both"])
+def test_egoflow_finds_a_walker_crossing_in_front_of_a_still_robot(test):
     """A walker crosses the room from west to east 3 m in front of a robot that looks north;
-    egoflow, from the frames and the robot's poses alone, puts it there, walking east."""
+    egoflow, from the frames and the robot's poses alone, puts it there, walking east. With
+    the one-sided test (the default) its ghosts are found too, and a few matches pair a ghost
+    with the walker the wrong way round."""
     from egomod.maps import Site
     from egomod.sim.render import Renderer, walls_and_solids
 
-    enc = make_encoder("egoflow", site="office")
+    enc = make_encoder("egoflow", site="office", residual_test=test)
     site = Site.load("office")
     seg, groups, solids = walls_and_solids(site.geometry)
     renderer = Renderer(seg, groups, enc.camera, solids=solids)
@@ -115,7 +126,8 @@ def test_egoflow_finds_a_walker_crossing_in_front_of_a_still_robot():
     det = enc.flow_detections(clip, poses)
     assert len(det) >= 3
     assert np.all(np.abs(det[:, 1] - 6.6) < 0.6)  # on the walker's line
-    assert np.all(np.cos(det[:, 2]) > 0.9)  # heading east
+    east = np.cos(det[:, 2]) > 0.9
+    assert east.all() if test == "both" else east.mean() >= 0.75  # heading east
     assert np.median(det[:, 3]) == pytest.approx(1.2, abs=0.35)
     # with nobody there, nothing moves by itself
     empty = np.stack([renderer.render(p) for p in poses])
@@ -125,11 +137,41 @@ def test_egoflow_finds_a_walker_crossing_in_front_of_a_still_robot():
     assert tok[:, ch["sum_cos"]].sum() > 2.0 and abs(tok[:, ch["sum_sin"]].sum()) < 1.0
 
 
-def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns():
+@pytest.mark.parametrize("heading", [-math.pi / 2, math.pi / 2])
+def test_egoflow_one_sided_test_sees_a_walker_on_the_line_of_sight(heading):
+    """A walker comes straight at a still robot (or walks straight away from it), 1.4–3.4 m
+    ahead: its flat-coloured body covers its own outline of 0.75 s before and after, so the
+    two-sided test finds no walker going that way; the one-sided test finds it, heading
+    toward (away from) the robot, on its line."""
     from egomod.maps import Site
     from egomod.sim.render import Renderer, walls_and_solids
 
-    enc = make_encoder("egoflow", site="office")
+    site = Site.load("office")
+    poses = still_poses(6.0, 3.6, math.pi / 2)
+    t = 0.25 * np.arange(8)
+    y0 = 7.0 if heading < 0 else 5.0
+    walker = np.stack([np.full(8, 6.0), y0 + 1.2 * t * math.sin(heading)], axis=1)
+    found = {}
+    for test in ("either", "both"):
+        enc = make_encoder("egoflow", site="office", residual_test=test)
+        seg, groups, solids = walls_and_solids(site.geometry)
+        renderer = Renderer(seg, groups, enc.camera, solids=solids)
+        clip = np.stack([renderer.render(p, w[None], np.array([3]))
+                         for p, w in zip(poses, walker, strict=True)])
+        det = enc.flow_detections(clip, poses)
+        found[test] = det[np.sin(det[:, 2]) * np.sign(heading) > 0.9]  # the right way
+    assert len(found["both"]) == 0
+    assert len(found["either"]) >= 3
+    assert np.all(np.abs(found["either"][:, 0] - 6.0) < 0.4)
+    assert np.all((found["either"][:, 1] > 4.5) & (found["either"][:, 1] < 7.5))
+
+
+@pytest.mark.parametrize("test", ["either", "both"])
+def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns(test):
+    from egomod.maps import Site
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    enc = make_encoder("egoflow", site="office", residual_test=test)
     site = Site.load("office")
     seg, groups, solids = walls_and_solids(site.geometry)
     renderer = Renderer(seg, groups, enc.camera, solids=solids)
@@ -140,7 +182,11 @@ def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns():
                      for p, w in zip(poses, walker, strict=True)])
     det = enc.flow_detections(clip, poses)
     assert len(det) >= 2
-    assert np.mean(np.sin(det[:, 2]) > 0.7) >= 0.75  # northwards, in the world frame
+    north = np.sin(det[:, 2]) > 0.7  # northwards, in the world frame
+    assert north.mean() >= (0.75 if test == "both" else 2 / 3)
+    # what the tokens pool: the summed heading points north
+    resultant = math.atan2(np.sin(det[:, 2]).sum(), np.cos(det[:, 2]).sum())
+    assert abs(resultant - math.pi / 2) < math.radians(30)
 
 
 def test_encode_dataset_with_world_encoders(tmp_path):

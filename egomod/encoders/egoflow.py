@@ -11,9 +11,14 @@ in its images. This encoder
    the site geometry the robot is localised in (:meth:`egomod.sim.render.Renderer.depth`; on
    a real robot the same map and localisation, or a depth image), and warps those frames
    into frame ``f`` with it;
-2. marks the pixels that differ from *both* warped frames: what moved by itself (the
-   intersection drops the ghosts of where a walker was, and 0.75 s is long enough for a
-   walker to leave its own outline);
+2. marks the pixels that differ from *either* warped frame: what moved by itself. This
+   keeps the walker at frame ``f`` and its two *ghosts*, the background where it stood at
+   ``f ∓ 3``; each of the three moves with the walker from frame to frame, so each gives
+   its velocity. The stricter test (``residual_test="both"``, version 1 of this encoder)
+   keeps only pixels that differ from both: no ghosts, but a walker whose flat-coloured
+   body overlaps its own outline 0.75 s earlier or later (one walking along the line of
+   sight) leaves almost nothing (on the hospital family the one-sided test reads the
+   walkers' north–south direction better, 0.659 against 0.582: docs/encoders.md);
 3. back-projects the lowest pixel of every blob of such pixels onto the floor plane: a
    walker's floor point in the world frame, per inner frame;
 4. matches floor points between consecutive frames by nearest neighbour (the paper's trivial
@@ -52,6 +57,9 @@ from egomod.errors import ConfigError, InvalidArgumentError
 
 BINS = 8
 
+RESIDUAL_TESTS = ("either", "both")
+"""Values of :attr:`EgoFlowConfig.residual_test`."""
+
 EGOFLOW_CHANNELS: tuple[tuple[str, str], ...] = (
     *((f"bin_{b}", f"log1p(flow detections heading in bin {b}, centred on {45 * b} deg)")
       for b in range(BINS)),
@@ -84,8 +92,12 @@ class EgoFlowConfig:
     clip_duration_s : float
         The clip interval ``n`` [s]: frame ``k`` is ``n/T`` after frame ``k − 1``.
     residual_grey : float
-        A pixel moved by itself when it differs by more than this [0..255] from both frames
-        next to it, warped by the static world's flow.
+        A pixel moved by itself when it differs by more than this [0..255] from the frames
+        next to it (see ``residual_test``), warped by the static world's flow.
+    residual_test : {"either", "both"}
+        ``"either"``: a pixel that differs from either warped neighbour moved by itself (the
+        walker and its ghosts); ``"both"``: only one that differs from both (the walker,
+        without ghosts; version 1's test).
     reference_gap : int
         Frames between a frame and the two it is compared with.
     min_blob_px : int
@@ -100,6 +112,7 @@ class EgoFlowConfig:
     frames: int = 8
     clip_duration_s: float = 2.0
     residual_grey: float = 30.0
+    residual_test: str = "either"
     reference_gap: int = 3
     min_blob_px: int = 6
     min_speed: float = 0.25
@@ -115,6 +128,9 @@ class EgoFlowConfig:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
+        if self.residual_test not in RESIDUAL_TESTS:
+            raise ConfigError(f"egoflow config: residual_test must be one of {RESIDUAL_TESTS}, "
+                              f"got {self.residual_test!r}")
         if not (0 <= self.min_speed < self.max_speed):
             raise ConfigError(f"egoflow config: need 0 <= min_speed < max_speed, got "
                               f"{self.min_speed}, {self.max_speed}")
@@ -130,7 +146,7 @@ class EgoFlowEncoder(VideoEncoder):
     """World-frame tokens of what moved by itself in an egocentric clip (module doc)."""
 
     name = "egoflow"
-    version = 1
+    version = 2  # 2: the one-sided residual test by default (residual_test="either")
     inputs = ("frames", "frame_poses")
 
     def __init__(self, config: EgoFlowConfig | None = None, **overrides: Any):
@@ -194,16 +210,20 @@ class EgoFlowEncoder(VideoEncoder):
 
         Frames ``f ∓ reference_gap`` (clamped to the clip) are warped into frame ``f`` by the
         flow the static world shows between the poses (:meth:`static_flow`); a pixel differs
-        from both predictions where something moved in the world. The intersection keeps the
-        walker at frame ``f`` and drops its ghosts (where it was in the other two frames); the
-        gap is long enough (0.75 s at 8 frames over 2 s) for a walker to have moved more than
-        its own width, so that its uniformly coloured body does not match itself.
+        from a prediction where something moved in the world between the two frames. With
+        ``residual_test="either"`` a pixel that differs from one of the two predictions
+        counts: the walker at frame ``f`` and its ghosts (the background where it was at
+        ``f ∓ gap``), all three of which move on with the walker. With ``"both"`` it must
+        differ from both: the intersection keeps the walker and drops its ghosts, but only
+        where the walker has moved more than its own width in the gap (0.75 s at 8 frames
+        over 2 s), since its uniformly coloured body matches itself.
         """
         import cv2
 
         d = self._renderer.depth(frame_poses[f])
         img = clip[f].astype(np.float32)
-        mask = np.ones(d.shape, dtype=bool)
+        both = self.cfg.residual_test == "both"
+        mask = np.full(d.shape, both, dtype=bool)
         gap = self.cfg.reference_gap
         for g in (max(0, f - gap), min(len(clip) - 1, f + gap)):
             st = self.static_flow(d, frame_poses[f], frame_poses[g])
@@ -212,7 +232,8 @@ class EgoFlowEncoder(VideoEncoder):
             pred = cv2.remap(clip[g].astype(np.float32), mx, my, cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
             diff = np.abs(img - pred).max(axis=-1)
-            mask &= np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey
+            moved = np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey
+            mask = mask & moved if both else mask | moved
         # thin lines along tile and wall edges (the static prediction's aliasing) go away
         mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN,
                                 np.ones((2, 2), np.uint8)).astype(bool)
