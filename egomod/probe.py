@@ -67,8 +67,12 @@ scenes the flattened grid (16 × 16 tokens × 16 channels of ``detections``) ove
 pooled probe reads the walkers' direction better (benchmarks/RESULTS.md)."""
 
 
-def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED) -> np.ndarray:
+def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED,
+                   crowd=None) -> np.ndarray:
     """The true mean world-frame velocity of the walkers each clip of ``scene`` saw.
+
+    ``crowd``: the scene's :func:`egomod.sim.dataset.scene_crowd` when the caller has
+    simulated it already (None: simulated here).
 
     Returns
     -------
@@ -93,9 +97,10 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED)
     if entry is None:
         raise DatasetError(f"{dataset.path}: the manifest holds no scene file for {scene!r} "
                            f"(a dataset made before manifests recorded them)")
-    sc = parse_scene(yaml.safe_load(entry["yaml"]), name=scene, places=site.places,
-                     geometry=site.geometry)
-    traj = scene_crowd(cfg, dataset.scenes.index(scene), sc, site.geometry)
+    traj = crowd if crowd is not None else scene_crowd(
+        cfg, dataset.scenes.index(scene),
+        parse_scene(yaml.safe_load(entry["yaml"]), name=scene, places=site.places,
+                    geometry=site.geometry), site.geometry)
     data = traj.data
     camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
                                      **cfg.camera})
@@ -271,22 +276,39 @@ def probe(dataset, encoder, truth: dict[str, np.ndarray], *,
           features: str = "grid+pooled") -> ProbeResult:
     """Fit the probe on the train scenes of ``truth`` (scene → :func:`visible_motion`), pick
     its penalty on the val scenes, score it on the test scenes; ``features`` one of
-    :data:`FEATURES`."""
+    :data:`FEATURES`. The encoder's tokens come from the dataset's feature cache (computed
+    there when missing)."""
+    from egomod.encoders import encode_dataset, load_features
+
+    _check_features(features)
+    encode_dataset(dataset.path, encoder, progress=False, scenes=list(truth))
+    tokens = {s: load_features(dataset.path, encoder, s) for s in truth}
+    return probe_tokens(dataset.splits, tokens, truth, name=encoder.name,
+                        min_component=min_component, features=features)
+
+
+def _check_features(features: str) -> None:
     if features not in FEATURES:
         raise InvalidArgumentError(f"probe features must be one of {FEATURES}, got "
                                    f"{features!r}")
-    from egomod.encoders import encode_dataset, load_features
 
-    split = dataset.splits
-    parts = {name: [s for s in split[name] if s in truth] for name in ("train", "val", "test")}
+
+def probe_tokens(splits: dict[str, list[str]], tokens: dict[str, np.ndarray],
+                 truth: dict[str, np.ndarray], *, name: str,
+                 min_component: float = DEFAULT_MIN_COMPONENT,
+                 features: str = "grid+pooled") -> ProbeResult:
+    """:func:`probe` on tokens given per scene: ``tokens[scene]`` ``(K, N, D)`` for the ``K``
+    clips of ``truth[scene]`` (:func:`visible_motion`), ``splits`` the dataset's ``train`` /
+    ``val`` / ``test`` scene lists; ``name`` labels the result. For tokens no cached encoder
+    makes (``benchmarks/probe_egoflow_masks.py``)."""
+    _check_features(features)
+    parts = {k: [s for s in splits[k] if s in truth] for k in ("train", "val", "test")}
     if not all(parts.values()):
         raise InvalidArgumentError(f"the probe needs train, val and test scenes with truth, got "
                                    f"{ {k: len(v) for k, v in parts.items()} }")
-    encode_dataset(dataset.path, encoder, progress=False, scenes=list(truth))
 
     def xy(scenes):
-        x = np.concatenate([_features(load_features(dataset.path, encoder, s), features)
-                            for s in scenes])
+        x = np.concatenate([_features(tokens[s], features) for s in scenes])
         y = np.concatenate([truth[s] for s in scenes])
         seen = y[:, 2] > 0
         return x[seen], y[seen]
@@ -302,7 +324,7 @@ def probe(dataset, encoder, truth: dict[str, np.ndarray], *,
     ss_tot = float(((ys - ys.mean(axis=0)) ** 2).sum())
     by_geometry = (accuracy_by_geometry(pred, test_truth, min_component)
                    if test_truth.shape[1] >= 6 else {})
-    return ProbeResult(encoder=encoder.name, features=features, ns_accuracy=ns[0], ns_clips=ns[1],
+    return ProbeResult(encoder=name, features=features, ns_accuracy=ns[0], ns_clips=ns[1],
                        ew_accuracy=ew[0], ew_clips=ew[1], ns_majority=ns[2], ew_majority=ew[2],
                        r2=1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan, ridge_lambda=lam,
                        by_geometry=by_geometry)

@@ -313,3 +313,32 @@ def test_direction_likelihood_exact_case_and_a_known_signal():
     assert acc > 0.75
     flipped = DirectionLikelihood().fit([clip(lab) for lab in labels], -labels)
     assert np.mean([np.sign(flipped.score(clip(lab))) == -lab for lab in test]) > 0.75
+
+
+def test_probe_tokens_reads_a_channel_that_carries_the_velocity_and_not_one_that_does_not():
+    """Tokens whose channels hold the clips' true (v_y, v_x) are read perfectly; the same
+    tokens given to the wrong clips of the test scenes score about what a coin would."""
+    from egomod.probe import probe_tokens
+
+    rng = np.random.default_rng(0)
+    splits = {"train": [f"tr{i}" for i in range(4)], "val": ["va0", "va1"],
+              "test": ["te0", "te1"]}
+    truth, tokens = {}, {}
+    for s in sum(splits.values(), []):
+        v = rng.uniform(-1.5, 1.5, size=(40, 2))
+        truth[s] = np.column_stack([v, np.ones(40), np.ones(40), np.full(40, 0.5),
+                                    np.full(40, 5.0)])
+        tok = np.zeros((40, 4, 3))
+        tok[:, 0, 0], tok[:, 1, 1] = v[:, 1], v[:, 0]
+        tok[:, 2, 2] = rng.normal(size=40)  # noise
+        tokens[s] = tok
+    for features in ("pooled", "grid+pooled"):
+        r = probe_tokens(splits, tokens, truth, name="oracle", features=features)
+        assert r.ns_accuracy == 1.0 and r.ew_accuracy == 1.0 and r.r2 > 0.99
+        assert r.ns_clips == int((np.abs(np.concatenate(
+            [truth[s][:, 1] for s in splits["test"]])) > 0.3).sum())
+    shuffled = {**tokens, **{s: tokens[s][rng.permutation(40)] for s in splits["test"]}}
+    r = probe_tokens(splits, shuffled, truth, name="shuffled", features="pooled")
+    assert 0.25 < r.ns_accuracy < 0.75 and r.r2 < 0.2
+    with pytest.raises(InvalidArgumentError, match="train, val and test scenes"):
+        probe_tokens({**splits, "val": []}, tokens, truth, name="x")

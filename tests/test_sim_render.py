@@ -433,3 +433,21 @@ def test_shipped_sites_render_people_walls_and_doors():
 
     assert near(img[50, 5], part) and near(img[50, 122], part)
     assert near(img[50, 64], outer)
+
+
+def test_walker_mask_is_the_pixels_painted_with_a_pedestrian():
+    """The mask holds exactly the pixels a pedestrian changed, and nothing without one; a
+    walker hidden behind a nearer one adds no pixel of its own."""
+    from egomod.maps import SiteGeometry
+
+    r = Renderer.from_geometry(SiteGeometry.load(MAPS / "office"), CameraConfig())
+    pose = pose_from_xy_yaw(2.0, 4.0, 0.0)
+    one = np.array([[5.0, 4.0]])
+    mask = r.walker_mask(pose, one, np.array([3]))
+    changed = np.any(r.render(pose, one, np.array([3])) != r.render(pose), axis=-1)
+    assert mask.sum() > 100
+    assert (mask & ~changed).sum() <= 2  # a walker pixel may match the background's colour
+    assert not changed[~mask].any()
+    assert not r.walker_mask(pose, None, None).any()
+    behind = np.array([[5.0, 4.0], [7.0, 4.0]])  # the second is in the first's shadow
+    assert np.array_equal(r.walker_mask(pose, behind, np.array([3, 4])), mask)

@@ -629,6 +629,17 @@ class Renderer:
         out[~(out <= self.camera.max_range_m)] = np.inf
         return out
 
+    def walker_mask(self, pose, agents_xy, agent_ids) -> np.ndarray:
+        """``(H, W)`` bool: the pixels where a pedestrian is the nearest thing the camera sees.
+
+        The renderer's own segmentation of :meth:`render`'s frame (the pixels it painted with
+        a pedestrian): ground truth for a person or motion detector run on that frame
+        (``benchmarks/probe_egoflow_masks.py``). Arguments as :meth:`render`.
+        """
+        _, with_people = self._frame(pose, agents_xy, agent_ids)
+        _, static = self._frame(pose, None, None)
+        return with_people < static
+
     def _frame(self, pose, agents_xy, agent_ids) -> tuple[np.ndarray, np.ndarray]:
         """Checked inputs → ``(img (3, H, W) float32, depth (H, W))`` of one frame."""
         p = _check_pose(pose)

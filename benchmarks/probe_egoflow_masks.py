@@ -1,0 +1,143 @@
+"""How far is ``egoflow`` from its target because of its mask, and how far because of its read-out?
+
+``egoflow`` (egomod/encoders/egoflow.py) has two stages: a *mask* of the pixels that moved by
+themselves in each frame (the frame against its neighbours warped by the static world's
+flow), and a *read-out* that turns the mask's blobs into walkers' floor points, matches them
+between frames and pools their world-frame velocities onto the token grid. This script runs
+the read-out on three masks, for the clips of a family dataset:
+
+* ``both``: the two-sided residual test (``residual_test="both"``, version 1 of the encoder);
+* ``either``: the one-sided test (the shipped default);
+* ``oracle``: the renderer's own pixels of the people (:meth:`Renderer.walker_mask`, from the
+  crowd simulated again, exactly as the dataset did): a perfect person segmentation, which no
+  motion test reaches; what the read-out scores on it bounds what a better mask can give.
+
+Each set of tokens is scored by the probe of ``benchmarks/probe_encoders.py``
+(:func:`egomod.probe.probe_tokens`: ridge to the world-frame velocity of the walkers in view,
+fitted on train scenes, penalty on val, sign accuracy on the test scenes). Prints the tables
+and appends them to ``benchmarks/RESULTS.md``.
+
+    python benchmarks/probe_egoflow_masks.py --data data/hospital_family
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results import append_results, markdown_table  # noqa: E402
+
+MASKS = ("both", "either", "oracle")
+
+
+def _oracle_encoder(**config):
+    """An ``egoflow`` encoder whose mask is the renderer's pixels of the people (set per clip
+    in ``masks``, one ``(H, W)`` bool array per frame) instead of its residual test."""
+    from egomod.encoders.egoflow import EgoFlowEncoder
+
+    class OracleMaskEgoFlow(EgoFlowEncoder):
+        masks: list[np.ndarray] = []
+
+        def moving_mask(self, clip, frame_poses, f):
+            return self.masks[f]
+
+    return OracleMaskEgoFlow(**config)
+
+
+def _scene(args):
+    """Truth and the three token sets of one scene's clips."""
+    import yaml
+
+    from egomod.encoders.egoflow import EgoFlowEncoder
+    from egomod.maps import Site
+    from egomod.probe import visible_motion
+    from egomod.sim.dataset import Dataset, positions_at, scene_crowd
+    from egomod.sim.scene import parse_scene
+
+    data, scene = args
+    ds = Dataset(data)
+    cfg = ds.config
+    site = Site.load(cfg.site)
+    sc = parse_scene(yaml.safe_load(ds.manifest["scene_files"][scene]["yaml"]), name=scene,
+                     places=site.places, geometry=site.geometry)
+    crowd = scene_crowd(cfg, ds.scenes.index(scene), sc, site.geometry)
+    truth = visible_motion(ds, scene, crowd=crowd)
+    site_keys = {"site": cfg.site, "camera": dict(cfg.camera)}
+    encoders = {"both": EgoFlowEncoder(residual_test="both", **site_keys),
+                "either": EgoFlowEncoder(residual_test="either", **site_keys),
+                "oracle": _oracle_encoder(**site_keys)}
+    oracle = encoders["oracle"]
+    renderer = oracle._renderer  # the encoder's site renderer, with the dataset's camera
+    sh = ds.load_shard(scene, ["frames", "frame_poses", "t_end"])
+    n, nf = cfg.clip_duration_s, cfg.clip_frames
+    tokens = {m: [] for m in MASKS}
+    for clip, poses, t_end in zip(sh["frames"], sh["frame_poses"], sh["t_end"], strict=True):
+        t_frames = t_end - n + n * (np.arange(nf) + 1) / nf
+        oracle.masks = []
+        for pose, t in zip(poses, t_frames, strict=True):
+            ids, xy = positions_at(crowd.data, crowd.record_dt, float(t))
+            oracle.masks.append(renderer.walker_mask(pose, xy, ids))
+        for m in MASKS:
+            tokens[m].append(encoders[m].tokens_of(clip, poses))
+    return scene, truth, {m: np.stack(v) for m, v in tokens.items()}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, type=Path, help="a family dataset folder")
+    ap.add_argument("--train-scenes", type=int, default=40,
+                    help="train scenes the probe is fitted on (default 40; all val and test "
+                    "scenes are used)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-append", action="store_true")
+    args = ap.parse_args()
+
+    from egomod.probe import FEATURES, GEOMETRY_CLASSES, probe_tokens
+    from egomod.sim.dataset import Dataset
+
+    ds = Dataset(args.data)
+    split = ds.splits
+    scenes = split["train"][:args.train_scenes] + split["val"] + split["test"]
+    t0 = time.perf_counter()
+    truth, tokens = {}, {m: {} for m in MASKS}
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for scene, tr, tok in pool.map(_scene, [(str(args.data), s) for s in scenes]):
+            truth[scene] = tr
+            for m in MASKS:
+                tokens[m][scene] = tok[m]
+    elapsed = time.perf_counter() - t0
+    rows, geo = [], {}
+    for m in MASKS:
+        for features in FEATURES:
+            r = probe_tokens(split, tokens[m], truth, name=f"egoflow, {m} mask",
+                             features=features)
+            rows.append(r.row())
+            if features == "pooled":
+                geo[m] = r.by_geometry
+    pairs = {c: geo[MASKS[0]][c][1] for c in GEOMETRY_CLASSES}
+    geo_rows = [(c, pairs[c], *(f"{geo[m][c][0]:.3f}" for m in MASKS)) for c in GEOMETRY_CLASSES]
+    body = (f"Dataset `{args.data}` (site {ds.config.site}): the `egoflow` read-out on three "
+            f"masks (both = two-sided residual test, either = one-sided (shipped), oracle = "
+            f"the renderer's pixels of the people); probe fitted on "
+            f"{min(args.train_scenes, len(split['train']))} train scenes, penalty on "
+            f"{len(split['val'])} val, scored on {len(split['test'])} test scenes; "
+            f"{elapsed:.0f} s.\n\n"
+            + markdown_table(["tokens", "features", "N/S sign acc.", "clips", "N/S majority",
+                              "E/W sign acc.", "clips", "E/W majority", "R²", "ridge λ"], rows)
+            + "\n\nBy geometry (pooled probe; (clip, axis) pairs as in probe_encoders.py):\n\n"
+            + markdown_table(["walkers in view", "pairs", *(f"{m} mask" for m in MASKS)],
+                             geo_rows))
+    print(body)
+    if not args.no_append:
+        append_results("egoflow: mask against read-out (probe_egoflow_masks.py)", body)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
