@@ -17,8 +17,9 @@ in its images. This encoder
    its velocity. The stricter test (``residual_test="both"``, version 1 of this encoder)
    keeps only pixels that differ from both: no ghosts, but a walker whose flat-coloured
    body overlaps its own outline 0.75 s earlier or later (one walking along the line of
-   sight) leaves almost nothing (on the hospital family the one-sided test reads the
-   walkers' north–south direction better, 0.659 against 0.582: docs/encoders.md);
+   sight) leaves almost nothing (on the hospital family the probe reads the walkers'
+   north–south direction better from the one-sided test's tokens, 0.656 against 0.594:
+   docs/encoders.md);
 3. back-projects the lowest pixel of every blob of such pixels onto the floor plane: a
    walker's floor point in the world frame, per inner frame;
 4. matches floor points between consecutive frames by nearest neighbour (the paper's trivial
