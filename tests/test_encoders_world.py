@@ -139,7 +139,7 @@ def test_egoflow_finds_a_walker_crossing_in_front_of_a_still_robot(test):
 
 @pytest.mark.parametrize("heading", [-math.pi / 2, math.pi / 2])
 def test_egoflow_one_sided_test_sees_a_walker_on_the_line_of_sight(heading):
-    """A walker comes straight at a still robot (or walks straight away from it), 1.4–3.4 m
+    """A walker comes straight at a still robot (or walks straight away from it), 1.3–3.5 m
     ahead: its flat-coloured body covers its own outline of 0.75 s before and after, so the
     two-sided test finds no walker going that way; the one-sided test finds it, heading
     toward (away from) the robot, on its line."""
