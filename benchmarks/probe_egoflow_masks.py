@@ -22,7 +22,6 @@ and appends them to ``benchmarks/RESULTS.md``.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from probe_encoders import probe_arguments  # noqa: E402
 from results import append_results, markdown_table  # noqa: E402
 
 MASKS = ("both", "either", "oracle")
@@ -89,16 +89,9 @@ def _scene(args):
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, type=Path, help="a family dataset folder")
-    ap.add_argument("--train-scenes", type=int, default=40,
-                    help="train scenes the probe is fitted on (default 40; all val and test "
-                    "scenes are used)")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--no-append", action="store_true")
-    args = ap.parse_args()
+    args = probe_arguments(__doc__.split("\n")[0]).parse_args()
 
-    from egomod.probe import FEATURES, GEOMETRY_CLASSES, probe_tokens
+    from egomod.probe import FEATURES, GEOMETRY_CLASSES, ProbeResult, probe_tokens
     from egomod.sim.dataset import Dataset
 
     ds = Dataset(args.data)
@@ -128,8 +121,7 @@ def main() -> int:
             f"{min(args.train_scenes, len(split['train']))} train scenes, penalty on "
             f"{len(split['val'])} val, scored on {len(split['test'])} test scenes; "
             f"{elapsed:.0f} s.\n\n"
-            + markdown_table(["tokens", "features", "N/S sign acc.", "clips", "N/S majority",
-                              "E/W sign acc.", "clips", "E/W majority", "R²", "ridge λ"], rows)
+            + markdown_table(list(ProbeResult.COLUMNS), rows)
             + "\n\nBy geometry (pooled probe; (clip, axis) pairs as in probe_encoders.py):\n\n"
             + markdown_table(["walkers in view", "pairs", *(f"{m} mask" for m in MASKS)],
                              geo_rows))

@@ -37,15 +37,22 @@ def _truth(args):
     return scene, visible_motion(Dataset(data), scene)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def probe_arguments(description: str) -> argparse.ArgumentParser:
+    """The command line the probe scripts share: ``--data``, ``--train-scenes``,
+    ``--workers``, ``--no-append``."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--data", required=True, type=Path, help="a family dataset folder")
     ap.add_argument("--train-scenes", type=int, default=40,
                     help="train scenes the probe is fitted on (default 40; all val and test "
                     "scenes are used)")
-    ap.add_argument("--encoders", nargs="+", default=["flowstats", "detections", "egoflow"])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-append", action="store_true")
+    return ap
+
+
+def main() -> int:
+    ap = probe_arguments(__doc__.split("\n")[0])
+    ap.add_argument("--encoders", nargs="+", default=["flowstats", "detections", "egoflow"])
     args = ap.parse_args()
 
     from egomod.encoders import make_encoder
@@ -54,6 +61,7 @@ def main() -> int:
         GEOMETRY_CLASSES,
         RANGE_CLASSES,
         RANGE_EDGES,
+        ProbeResult,
         probe,
     )
     from egomod.sim.dataset import Dataset
@@ -91,8 +99,7 @@ def main() -> int:
             f"{np.mean(clips[:, 2] > 0):.0%} of their clips see a walker (> 0.3 m/s). Sign "
             f"accuracy over the clips whose true |v| along the axis exceeds 0.3 m/s; "
             f"'majority' is the share of the commoner sign (what a constant scores).\n\n"
-            + markdown_table(["encoder", "features", "N/S sign acc.", "clips", "N/S majority",
-                              "E/W sign acc.", "clips", "E/W majority", "R²", "ridge λ"], rows)
+            + markdown_table(list(ProbeResult.COLUMNS), rows)
             + "\n\nFeatures: 'grid+pooled' = the tokens flattened plus their sum over tokens, "
             "'pooled' = the sum only (egomod.probe.FEATURES)."
             + f" Target ≥ 0.85 for detections and egoflow. Truth re-simulated in "

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -197,7 +198,13 @@ class ProbeResult:
     (clip, axis) pairs of that class whose true component exceeds ``min_component``, both axes
     pooled (empty when the truth has no geometry columns)."""
 
+    COLUMNS: ClassVar[tuple[str, ...]] = (
+        "encoder", "features", "N/S sign acc.", "clips", "N/S majority", "E/W sign acc.",
+        "clips", "E/W majority", "R²", "ridge λ")
+    """The table header of :meth:`row`."""
+
     def row(self) -> tuple:
+        """The result as one table row, in :attr:`COLUMNS` order."""
         return (self.encoder, self.features, f"{self.ns_accuracy:.3f}", self.ns_clips,
                 f"{self.ns_majority:.3f}", f"{self.ew_accuracy:.3f}", self.ew_clips,
                 f"{self.ew_majority:.3f}", f"{self.r2:.3f}", f"{self.ridge_lambda:g}")
