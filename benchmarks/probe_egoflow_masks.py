@@ -4,13 +4,17 @@
 themselves in each frame (the frame against its neighbours warped by the static world's
 flow), and a *read-out* that turns the mask's blobs into walkers' floor points, matches them
 between frames and pools their world-frame velocities onto the token grid. This script runs
-the read-out on three masks, for the clips of a family dataset:
+two read-outs — the shipped one (``readout="pairs"``: one velocity per match of consecutive
+frames) and ``readout="tracks", head_range=True`` (matches chained over the clip, one
+least-squares velocity per chain, far walkers ranged from their head as well as their foot)
+— on three masks, for the clips of a family dataset:
 
 * ``both``: the two-sided residual test (``residual_test="both"``, version 1 of the encoder);
 * ``either``: the one-sided test (the shipped default);
 * ``oracle``: the renderer's own pixels of the people (:meth:`Renderer.walker_mask`, from the
   crowd simulated again, exactly as the dataset did): a perfect person segmentation, which no
-  motion test reaches; what the read-out scores on it bounds what a better mask can give.
+  motion test reaches (an ideal depth camera nearly gives it: the pixels nearer than the
+  map's static depth); what a read-out scores on it bounds what a better mask can give.
 
 Each set of tokens is scored by the probe of ``benchmarks/probe_encoders.py``
 (:func:`egomod.probe.probe_tokens`: ridge to the world-frame velocity of the walkers in view,
@@ -34,24 +38,27 @@ from probe_encoders import probe_arguments  # noqa: E402
 from results import append_results, markdown_table  # noqa: E402
 
 MASKS = ("both", "either", "oracle")
+READOUTS = {"pairs": {}, "tracks + head range": {"readout": "tracks", "head_range": True}}
+"""The read-outs run on every mask: the shipped one, and the track read-out with the head's
+range (``EgoFlowConfig.readout``, ``head_range``)."""
 
 
-def _oracle_encoder(**config):
-    """An ``egoflow`` encoder whose mask is the renderer's pixels of the people (set per clip
-    in ``masks``, one ``(H, W)`` bool array per frame) instead of its residual test."""
+def _given_mask_encoder(**config):
+    """An ``egoflow`` encoder that reads its mask from ``masks`` (set per clip: one ``(H, W)``
+    bool array per frame) instead of computing its residual test."""
     from egomod.encoders.egoflow import EgoFlowEncoder
 
-    class OracleMaskEgoFlow(EgoFlowEncoder):
+    class GivenMaskEgoFlow(EgoFlowEncoder):
         masks: list[np.ndarray] = []
 
         def moving_mask(self, clip, frame_poses, f):
             return self.masks[f]
 
-    return OracleMaskEgoFlow(**config)
+    return GivenMaskEgoFlow(**config)
 
 
 def _scene(args):
-    """Truth and the three token sets of one scene's clips."""
+    """Truth and the token sets (mask × read-out) of one scene's clips."""
     import yaml
 
     from egomod.encoders.egoflow import EgoFlowEncoder
@@ -69,23 +76,25 @@ def _scene(args):
     crowd = scene_crowd(cfg, ds.scenes.index(scene), sc, site.geometry)
     truth = visible_motion(ds, scene, crowd=crowd)
     site_keys = {"site": cfg.site, "camera": dict(cfg.camera)}
-    encoders = {"both": EgoFlowEncoder(residual_test="both", **site_keys),
-                "either": EgoFlowEncoder(residual_test="either", **site_keys),
-                "oracle": _oracle_encoder(**site_keys)}
-    oracle = encoders["oracle"]
-    renderer = oracle._renderer  # the encoder's site renderer, with the dataset's camera
+    residual = {m: EgoFlowEncoder(residual_test=m, **site_keys) for m in ("both", "either")}
+    readers = {r: _given_mask_encoder(**site_keys, **keys) for r, keys in READOUTS.items()}
+    renderer = residual["both"]._renderer  # the site renderer, with the dataset's camera
     sh = ds.load_shard(scene, ["frames", "frame_poses", "t_end"])
     n, nf = cfg.clip_duration_s, cfg.clip_frames
-    tokens = {m: [] for m in MASKS}
+    tokens = {(m, r): [] for m in MASKS for r in READOUTS}
     for clip, poses, t_end in zip(sh["frames"], sh["frame_poses"], sh["t_end"], strict=True):
         t_frames = t_end - n + n * (np.arange(nf) + 1) / nf
-        oracle.masks = []
-        for pose, t in zip(poses, t_frames, strict=True):
-            ids, xy = positions_at(crowd.data, crowd.record_dt, float(t))
-            oracle.masks.append(renderer.walker_mask(pose, xy, ids))
+        masks = {m: [None] * nf for m in MASKS}
+        for f in range(1, nf - 1):  # the read-out looks at the inner frames only
+            for m, enc in residual.items():
+                masks[m][f] = enc.moving_mask(clip, poses, f)
+            ids, xy = positions_at(crowd.data, crowd.record_dt, float(t_frames[f]))
+            masks["oracle"][f] = renderer.walker_mask(poses[f], xy, ids)
         for m in MASKS:
-            tokens[m].append(encoders[m].tokens_of(clip, poses))
-    return scene, truth, {m: np.stack(v) for m, v in tokens.items()}
+            for r, reader in readers.items():
+                reader.masks = masks[m]
+                tokens[m, r].append(reader.tokens_of(clip, poses))
+    return scene, truth, {k: np.stack(v) for k, v in tokens.items()}
 
 
 def main() -> int:
@@ -98,32 +107,34 @@ def main() -> int:
     split = ds.splits
     scenes = split["train"][:args.train_scenes] + split["val"] + split["test"]
     t0 = time.perf_counter()
-    truth, tokens = {}, {m: {} for m in MASKS}
+    sets = [(m, r) for m in MASKS for r in READOUTS]
+    truth, tokens = {}, {k: {} for k in sets}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for scene, tr, tok in pool.map(_scene, [(str(args.data), s) for s in scenes]):
             truth[scene] = tr
-            for m in MASKS:
-                tokens[m][scene] = tok[m]
+            for k in sets:
+                tokens[k][scene] = tok[k]
     elapsed = time.perf_counter() - t0
     rows, geo = [], {}
-    for m in MASKS:
+    for k in sets:
         for features in FEATURES:
-            r = probe_tokens(split, tokens[m], truth, name=f"egoflow, {m} mask",
+            r = probe_tokens(split, tokens[k], truth, name=f"{k[0]} mask, {k[1]}",
                              features=features)
             rows.append(r.row())
             if features == "pooled":
-                geo[m] = r.by_geometry
-    pairs = {c: geo[MASKS[0]][c][1] for c in GEOMETRY_CLASSES}
-    geo_rows = [(c, pairs[c], *(f"{geo[m][c][0]:.3f}" for m in MASKS)) for c in GEOMETRY_CLASSES]
-    body = (f"Dataset `{args.data}` (site {ds.config.site}): the `egoflow` read-out on three "
-            f"masks (both = two-sided residual test, either = one-sided (shipped), oracle = "
-            f"the renderer's pixels of the people); probe fitted on "
+                geo[k] = r.by_geometry
+    pairs = {c: geo[sets[0]][c][1] for c in GEOMETRY_CLASSES}
+    geo_rows = [(c, pairs[c], *(f"{geo[k][c][0]:.3f}" for k in sets)) for c in GEOMETRY_CLASSES]
+    body = (f"Dataset `{args.data}` (site {ds.config.site}): `egoflow`'s two read-outs "
+            f"(pairs = shipped; tracks + head range = `readout='tracks', head_range=True`) on "
+            f"three masks (both = two-sided residual test, either = one-sided (shipped), "
+            f"oracle = the renderer's pixels of the people); probe fitted on "
             f"{min(args.train_scenes, len(split['train']))} train scenes, penalty on "
             f"{len(split['val'])} val, scored on {len(split['test'])} test scenes; "
             f"{elapsed:.0f} s.\n\n"
             + markdown_table(list(ProbeResult.COLUMNS), rows)
             + "\n\nBy geometry (pooled probe; (clip, axis) pairs as in probe_encoders.py):\n\n"
-            + markdown_table(["walkers in view", "pairs", *(f"{m} mask" for m in MASKS)],
+            + markdown_table(["walkers in view", "pairs", *(f"{m}, {r}" for m, r in sets)],
                              geo_rows))
     print(body)
     if not args.no_append:

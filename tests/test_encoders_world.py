@@ -342,3 +342,51 @@ def test_probe_tokens_reads_a_channel_that_carries_the_velocity_and_not_one_that
     assert 0.25 < r.ns_accuracy < 0.75 and r.r2 < 0.2
     with pytest.raises(InvalidArgumentError, match="train, val and test scenes"):
         probe_tokens({**splits, "val": []}, tokens, truth, name="x")
+
+
+def test_egoflow_track_readout_fits_one_velocity_per_chain():
+    """Chained floor points share their chain's least-squares velocity; a chain shorter than
+    min_track_points and a standing person give nothing."""
+    enc = make_encoder("egoflow", site="office", readout="tracks")
+    dt = 0.25
+    walker = [np.array([2.0 + 0.3 * k + (0.05 if k % 2 else -0.05), 5.0]) for k in range(6)]
+    standing = [np.array([8.0, 3.0 + 0.01 * k]) for k in range(6)]
+    brief = [np.array([5.0, 8.0 + 0.3 * k]) for k in range(2)]  # seen in two frames only
+    feet = [np.array([walker[k], standing[k]] + ([brief[k]] if k < 2 else []))
+            for k in range(6)]
+    det = enc._track_detections(feet, dt)
+    assert det.shape == (6, 4)
+    assert np.allclose(det[:, :2], np.array(walker))
+    # least squares over frames k = 0 … 5 of x = 2 + 0.3 k ∓ 0.05: the alternating part adds
+    # Σ (k − 2.5)·e_k / Σ (k − 2.5)² = 0.15 / 17.5 m per frame
+    assert np.allclose(det[:, 2], 0.0)
+    assert np.allclose(det[:, 3], (0.3 + 0.15 / 17.5) / dt)
+    two = make_encoder("egoflow", site="office", readout="tracks", min_track_points=2)
+    assert len(two._track_detections(feet, dt)) == 8  # the brief one counts now
+    with pytest.raises(ConfigError, match="readout must be one of"):
+        make_encoder("egoflow", site="office", readout="chains")
+    with pytest.raises(ConfigError, match="min_track_points must be >= 2"):
+        make_encoder("egoflow", site="office", min_track_points=1)
+    with pytest.raises(ConfigError, match="head_range must be true or false"):
+        make_encoder("egoflow", site="office", head_range="yes")
+
+
+def test_egoflow_head_range_averages_the_head_and_foot_ranges_on_one_line_of_sight():
+    """A head 1.7 m tall seen at a row puts the walker at the range where that row meets 1.7 m;
+    a foot point 20 % too far is moved halfway to it along its own line of sight, one 60 %
+    too far is left alone (the blob's top was no head)."""
+    from egomod.sim.camera import camera_centre, project_points
+
+    enc = make_encoder("egoflow", site="office", head_range=True)
+    pose = pose_from_xy_yaw(3.0, 4.0, 0.3)
+    centre = camera_centre(pose, enc.camera)[:2]
+    bearing = 0.3 + 0.2
+    true = centre + 8.0 * np.array([math.cos(bearing), math.sin(bearing)])
+    uv, _ = project_points(np.array([[*true, 1.7]]), pose, enc.camera)
+    u, v = float(uv[0, 0]), float(uv[0, 1])
+    for factor, expected_range in ((1.2, 0.5 * (8.0 + 9.6)), (1.6, 12.8)):
+        foot = centre + factor * (true - centre)
+        got = enc._head_ranged(foot, u, v, pose)
+        rel = got - centre
+        assert math.hypot(*rel) == pytest.approx(expected_range, rel=1e-3)
+        assert math.atan2(rel[1], rel[0]) == pytest.approx(bearing, abs=1e-9)

@@ -23,7 +23,10 @@ in its images. This encoder
 3. back-projects the lowest pixel of every blob of such pixels onto the floor plane: a
    walker's floor point in the world frame, per inner frame;
 4. matches floor points between consecutive frames by nearest neighbour (the paper's trivial
-   association): a world position, heading and speed per match (*flow detections*);
+   association): a world position, heading and speed per match (*flow detections*;
+   ``readout="tracks"`` chains the matches over the clip and fits one velocity per chain,
+   ``head_range`` ranges a walker from its head as well as its foot: better on a clean mask
+   only, docs/encoders.md);
 5. pools them onto the world token grid of :mod:`egomod.encoders.world`.
 
 No simulator internals: the input is the frames, the robot's poses and the site map. What it
@@ -60,6 +63,13 @@ BINS = 8
 
 RESIDUAL_TESTS = ("either", "both")
 """Values of :attr:`EgoFlowConfig.residual_test`."""
+
+READOUTS = ("pairs", "tracks")
+"""Values of :attr:`EgoFlowConfig.readout`."""
+
+HEAD_RANGE_AGREEMENT = 0.35
+"""``head_range`` uses the head's range only where it is within this fraction of the foot's
+(a blob whose top is not a head, a fragment, gives a range far from its foot's)."""
 
 EGOFLOW_CHANNELS: tuple[tuple[str, str], ...] = (
     *((f"bin_{b}", f"log1p(flow detections heading in bin {b}, centred on {45 * b} deg)")
@@ -105,6 +115,22 @@ class EgoFlowConfig:
         Smallest blob of such pixels that counts as a walker [px].
     min_speed, max_speed : float
         Flow detections outside this speed range [m/s] are dropped (noise; mismatches).
+    readout : {"pairs", "tracks"}
+        How floor points become velocities. ``"pairs"``: each match between consecutive
+        frames is one detection (0.25 s of walking). ``"tracks"``: matches chained over the
+        clip's inner frames (gate ``track_gate_m``); a chain of at least
+        ``min_track_points`` points gets one least-squares velocity, given to each of its
+        points. Better only on a clean mask (docs/encoders.md, "Mask or read-out?").
+    head_range : bool
+        Range a walker from its blob's top row as well as its foot: where the two ranges (the
+        head taken ``person_height_m`` tall) agree within 35 %, their mean, else the foot's.
+        Halves the noise of far floor points when the blob is the whole body.
+    person_height_m : float
+        The height assumed of a person for ``head_range`` [m].
+    track_gate_m : float
+        Farthest [m] a chained floor point may be from the chain's last one.
+    min_track_points : int
+        Fewest floor points a chain needs for a velocity (>= 2).
     """
 
     site: str = "hospital"
@@ -118,20 +144,35 @@ class EgoFlowConfig:
     min_blob_px: int = 6
     min_speed: float = 0.25
     max_speed: float = 3.0
+    readout: str = "pairs"
+    head_range: bool = False
+    person_height_m: float = 1.7
+    track_gate_m: float = 1.2
+    min_track_points: int = 3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "camera", dict(self.camera))
-        for key in ("grid", "frames", "min_blob_px", "reference_gap"):
+        for key in ("grid", "frames", "min_blob_px", "reference_gap", "min_track_points"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"egoflow config: {key} must be a positive integer, got {v!r}")
-        for key in ("clip_duration_s", "residual_grey", "max_speed"):
+        for key in ("clip_duration_s", "residual_grey", "max_speed", "person_height_m",
+                    "track_gate_m"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
         if self.residual_test not in RESIDUAL_TESTS:
             raise ConfigError(f"egoflow config: residual_test must be one of {RESIDUAL_TESTS}, "
                               f"got {self.residual_test!r}")
+        if self.readout not in READOUTS:
+            raise ConfigError(f"egoflow config: readout must be one of {READOUTS}, got "
+                              f"{self.readout!r}")
+        if not isinstance(self.head_range, bool):
+            raise ConfigError(f"egoflow config: head_range must be true or false, got "
+                              f"{self.head_range!r}")
+        if self.min_track_points < 2:
+            raise ConfigError(f"egoflow config: min_track_points must be >= 2, got "
+                              f"{self.min_track_points}")
         if not (0 <= self.min_speed < self.max_speed):
             raise ConfigError(f"egoflow config: need 0 <= min_speed < max_speed, got "
                               f"{self.min_speed}, {self.max_speed}")
@@ -257,23 +298,53 @@ class EgoFlowEncoder(VideoEncoder):
             cols = np.flatnonzero(labels[bottom] == k)
             p = self._floor_point(float(np.median(cols)) + 0.5, float(bottom) + 1.0,
                                   frame_poses[f])
+            if p is not None and self.cfg.head_range:
+                left, width = stats[k, cv2.CC_STAT_LEFT], stats[k, cv2.CC_STAT_WIDTH]
+                p = self._head_ranged(p, left + 0.5 * width, float(stats[k, cv2.CC_STAT_TOP]),
+                                      frame_poses[f])
             if p is not None:
                 out.append(p)
         return np.array(out, dtype=np.float64).reshape(-1, 2)
+
+    def _head_ranged(self, foot: np.ndarray, u: float, v_top: float, pose: np.ndarray
+                     ) -> np.ndarray:
+        """``foot`` moved along its line of sight to the mean of its range and the range at
+        which a head ``person_height_m`` tall would be seen at row ``v_top``, column ``u``
+        (where the two agree within :data:`HEAD_RANGE_AGREEMENT`; else ``foot``)."""
+        from egomod.sim.camera import camera_centre
+
+        cam = self.camera
+        sx, ty = (u - cam.cx) / cam.fx, (v_top - cam.cy) / cam.fy
+        cp, sp = math.cos(cam.pitch_rad), math.sin(cam.pitch_rad)
+        fwd, left, up = cp - ty * sp, -sx, -sp - ty * cp  # base frame ray
+        centre = camera_centre(pose, cam)
+        rise = self.cfg.person_height_m - centre[2]
+        if rise <= 0 or up <= 1e-6:
+            return foot  # a head below the camera, or a ray that does not rise
+        head = math.hypot(fwd, left) * rise / up
+        rel = foot - centre[:2]
+        r_foot = math.hypot(rel[0], rel[1])
+        if r_foot <= 0 or abs(head - r_foot) > HEAD_RANGE_AGREEMENT * r_foot:
+            return foot
+        return centre[:2] + rel * (0.5 * (head + r_foot) / r_foot)
 
     def flow_detections(self, clip: np.ndarray, frame_poses: np.ndarray) -> np.ndarray:
         """World-frame detections from the clip's ego-motion-compensated frames: rows
         ``(x, y, α, speed)``.
 
         The walkers' floor points of every inner frame (:meth:`foot_points`), matched between
-        consecutive frames by nearest neighbour (one-to-one, 0.6 m gate: the paper's trivial
-        association), give one detection per match at the later point: heading α [rad] and
-        speed [m/s] of the displacement.
+        consecutive frames by nearest neighbour (one-to-one, gate ``max_speed`` × the frame
+        interval: the paper's trivial association), give one detection per match at the
+        later point: heading α [rad] and speed [m/s] of the displacement
+        (``readout="pairs"``); with ``readout="tracks"`` the matches are chained over the
+        clip and each chain's points share its least-squares velocity.
         """
         from egomod.sim.detections import associate_nearest
 
         dt = self.cfg.clip_duration_s / self.frames
         feet = [self.foot_points(clip, frame_poses, f) for f in range(1, len(clip) - 1)]
+        if self.cfg.readout == "tracks":
+            return self._track_detections(feet, dt)
         rows = []
         for a, b in zip(feet, feet[1:], strict=False):
             ia, ib = associate_nearest(a, b, max_distance=self.cfg.max_speed * dt)
@@ -282,6 +353,42 @@ class EgoFlowEncoder(VideoEncoder):
                 speed = float(np.hypot(v[0], v[1]))
                 if self.cfg.min_speed <= speed <= self.cfg.max_speed:
                     rows.append((b[j, 0], b[j, 1], math.atan2(v[1], v[0]), speed))
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
+
+    def _track_detections(self, feet: list[np.ndarray], dt: float) -> np.ndarray:
+        """``readout="tracks"``: the floor points of consecutive frames chained by
+        nearest-neighbour matches (gate ``track_gate_m``); each chain of at least
+        ``min_track_points`` points gets the least-squares velocity of its points over time,
+        and each point becomes a detection with it (rows as :meth:`flow_detections`)."""
+        from egomod.sim.detections import associate_nearest
+
+        chains = [[(0, p)] for p in feet[0]]
+        live = list(range(len(chains)))  # the chains that reached the last frame
+        for f in range(1, len(feet)):
+            ends = np.array([chains[c][-1][1] for c in live]).reshape(-1, 2)
+            ia, ib = associate_nearest(ends, feet[f], max_distance=self.cfg.track_gate_m)
+            extended = set(ib.tolist())
+            next_live = []
+            for i, j in zip(ia, ib, strict=True):
+                chains[live[i]].append((f, feet[f][j]))
+                next_live.append(live[i])
+            for j in range(len(feet[f])):
+                if j not in extended:
+                    chains.append([(f, feet[f][j])])
+                    next_live.append(len(chains) - 1)
+            live = next_live
+        rows = []
+        for chain in chains:
+            if len(chain) < self.cfg.min_track_points:
+                continue
+            t = np.array([f for f, _ in chain], dtype=np.float64) * dt
+            p = np.array([q for _, q in chain])
+            tc = t - t.mean()
+            v = tc @ (p - p.mean(axis=0)) / (tc @ tc)
+            speed = float(np.hypot(v[0], v[1]))
+            if self.cfg.min_speed <= speed <= self.cfg.max_speed:
+                heading = math.atan2(v[1], v[0])
+                rows.extend((q[0], q[1], heading, speed) for q in p)
         return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
     def tokens_of(self, clip: np.ndarray, frame_poses: np.ndarray) -> np.ndarray:
