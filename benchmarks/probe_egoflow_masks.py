@@ -51,7 +51,7 @@ def _given_mask_encoder(**config):
     class GivenMaskEgoFlow(EgoFlowEncoder):
         masks: list[np.ndarray] = []
 
-        def moving_mask(self, clip, frame_poses, f):
+        def moving_mask(self, clip, frame_poses, f, depth=None):
             return self.masks[f]
 
     return GivenMaskEgoFlow(**config)

@@ -24,6 +24,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results import append_results, markdown_table  # noqa: E402
@@ -53,7 +54,17 @@ def probe_arguments(description: str) -> argparse.ArgumentParser:
 def main() -> int:
     ap = probe_arguments(__doc__.split("\n")[0])
     ap.add_argument("--encoders", nargs="+", default=["flowstats", "detections", "egoflow"])
+    ap.add_argument("--egoflow", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="egoflow config keys (YAML values), e.g. mask=depth readout=tracks "
+                    "head_range=true (a depth mask needs a dataset simulated with "
+                    "depth_frames: true)")
     args = ap.parse_args()
+    egoflow_keys = {}
+    for item in args.egoflow:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            ap.error(f"--egoflow takes KEY=VALUE items, got {item!r}")
+        egoflow_keys[key] = yaml.safe_load(value)
 
     from egomod.encoders import make_encoder
     from egomod.probe import (
@@ -79,6 +90,7 @@ def main() -> int:
         site_keys = {} if name in ("flowstats", "vjepa2") else {"site": ds.config.site}
         if name == "egoflow":
             site_keys["camera"] = dict(ds.config.camera)
+            site_keys.update(egoflow_keys)
         enc = make_encoder(name, **site_keys)
         t = time.perf_counter()
         for features in FEATURES:
@@ -102,6 +114,7 @@ def main() -> int:
             + markdown_table(list(ProbeResult.COLUMNS), rows)
             + "\n\nFeatures: 'grid+pooled' = the tokens flattened plus their sum over tokens, "
             "'pooled' = the sum only (egomod.probe.FEATURES)."
+            + (f" egoflow config: {egoflow_keys}." if egoflow_keys else "")
             + f" Target ≥ 0.85 for detections and egoflow. Truth re-simulated in "
             f"{t_truth:.0f} s; encoding + probe: {', '.join(timings)}."
             + "\n\nBy geometry (pooled probe; (clip, axis) pairs of the test scenes whose true "

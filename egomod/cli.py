@@ -213,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     src = pr.add_mutually_exclusive_group(required=True)
     src.add_argument("--clip", type=Path, metavar="CLIP.npz",
                      help="an .npz with 'frames' (8, H, W, 3) uint8 and optionally 'pose' (7,), "
-                     "'frame_poses' (8, 7) and 'ego' (n, 4) person detections (world encoders)")
+                     "'frame_poses' (8, 7), 'ego' (n, 4) person detections and 'depth' (8, H, "
+                     "W) depth images [m] (world encoders)")
     src.add_argument("--video", type=Path, metavar="FILE", help="mp4/avi/...: 8 frames sampled")
     src.add_argument("--frames", type=Path, metavar="DIR", help="a folder of images")
     pr.add_argument("--pose", default=None, metavar="x,y,z,qx,qy,qz,qw",
@@ -323,7 +324,7 @@ def _parse_pose(text: str):
 
 def _cmd_predict(args) -> int:
     from egomod.paths import portable_path
-    from egomod.predict import Predictor, read_clip, read_frames_dir, read_video
+    from egomod.predict import CLIP_EXTRAS, Predictor, read_clip, read_frames_dir, read_video
 
     pred = Predictor.from_checkpoint(args.checkpoint)
     pose = _parse_pose(args.pose) if args.pose else None
@@ -331,7 +332,7 @@ def _cmd_predict(args) -> int:
     if args.clip is not None:
         clip = read_clip(args.clip)
         frames, stored = clip["frames"], clip.get("pose")
-        extra = {k: clip[k] for k in ("frame_poses", "ego") if k in clip}
+        extra = {k: clip[k] for k in CLIP_EXTRAS if k in clip}
         pose = pose if pose is not None else stored
         what = str(args.clip)
     elif args.video is not None:

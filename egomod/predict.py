@@ -47,16 +47,22 @@ def sample_indices(n_available: int, n: int) -> np.ndarray:
     return np.round(np.linspace(0, n_available - 1, n)).astype(np.int64)
 
 
+CLIP_EXTRAS = ("frame_poses", "ego", "depth")
+"""What a clip ``.npz`` may hold beside ``frames`` and ``pose`` for the world-frame encoders
+(:meth:`Predictor.tokens`), under these names."""
+
+
 def read_clip(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Everything a clip ``.npz`` holds for prediction: ``frames`` (T, H, W, 3) uint8 and, if
-    stored, ``pose`` (7,), ``frame_poses`` (T, 7) and ``ego`` (n, 4) detections."""
+    stored, ``pose`` (7,), ``frame_poses`` (T, 7), ``ego`` (n, 4) detections and ``depth``
+    (T, H, W) depth images [m]."""
     path = Path(path)
     frames, pose = read_clip_npz(path)
     out = {"frames": frames}
     if pose is not None:
         out["pose"] = pose
     with np.load(path, allow_pickle=False) as z:
-        for key in ("frame_poses", "ego"):
+        for key in CLIP_EXTRAS:
             if key in z.files:
                 out[key] = z[key]
     return out
@@ -271,14 +277,15 @@ class Predictor:
             f = np.stack([cv2.resize(x, (w, h), interpolation=cv2.INTER_AREA) for x in f])
         return f
 
-    def tokens(self, frames: np.ndarray | None, pose, *, frame_poses=None, ego=None
-               ) -> np.ndarray:
+    def tokens(self, frames: np.ndarray | None, pose, *, frame_poses=None, ego=None,
+               depth=None               ) -> np.ndarray:
         """The encoder's ``(N, D)`` tokens of one clip.
 
         A video encoder reads ``frames`` only; the world-frame encoders also need
         ``frame_poses`` (T, 7), the robot pose at each frame (default: ``pose`` at every
         frame, a robot standing still), and ``detections`` the robot's person detections
-        during the clip, ``ego`` (n, 4) rows ``(t, x, y, α)`` (default: none).
+        during the clip, ``ego`` (n, 4) rows ``(t, x, y, α)`` (default: none); ``egoflow``
+        with ``mask: depth`` the clip's depth images ``depth`` (T, H, W) [m].
         """
         inputs = self.encoder.inputs
         batch: dict = {}
@@ -301,10 +308,15 @@ class Predictor:
                 raise InvalidArgumentError(f"ego detections must be finite (n, 4) rows "
                                            f"(t, x, y, alpha), got shape {e.shape}")
             batch["ego"] = [e]
+        if "depth" in inputs:
+            if depth is None:
+                raise InvalidArgumentError(f"encoder {self.encoder.name} reads a depth camera: "
+                                           f"the clip needs its 'depth' images (T, H, W)")
+            batch["depth"] = np.asarray(depth)[None]
         return self.encoder.encode_inputs(batch)[0]
 
     def predict_maps(self, frames: np.ndarray | None, pose, *, frame_poses=None, ego=None,
-                     tokens: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                     depth=None, tokens: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The network's raw outputs for one clip: flow, entropy (H, W), direction (2, H, W)
         (and, for a gated model, motion and flow given motion). ``tokens`` (N, D), when
         given, are used instead of encoding the clip (e.g. cached features)."""
@@ -312,19 +324,21 @@ class Predictor:
         p = check_pose(pose)
         self.check_on_site(p)
         if tokens is None:
-            tokens = self.tokens(frames, pose, frame_poses=frame_poses, ego=ego)  # (N, D)
+            tokens = self.tokens(frames, pose, frame_poses=frame_poses, ego=ego,
+                                 depth=depth)  # (N, D)
         tokens = np.asarray(tokens, dtype=np.float32)
         with torch.no_grad():
             out = self.model(torch.from_numpy(tokens[None]), torch.from_numpy(p[None]))
         return {k: v[0].numpy() for k, v in out.items()}
 
     def predict(self, frames: np.ndarray | None, pose, *, valid_threshold: float = 0.05,
-                frame_poses=None, ego=None, tokens: np.ndarray | None = None):
+                frame_poses=None, ego=None, depth=None, tokens: np.ndarray | None = None):
         """A :class:`~egomod.mod.MapOfDynamics` predicted from one clip and its end pose
         (see :meth:`tokens` for what the world-frame encoders need beside the frames)."""
         if not (0 <= valid_threshold < 1):
             raise InvalidArgumentError(f"valid_threshold must be in [0, 1), got {valid_threshold}")
-        raw = self.predict_maps(frames, pose, frame_poses=frame_poses, ego=ego, tokens=tokens)
+        raw = self.predict_maps(frames, pose, frame_poses=frame_poses, ego=ego, depth=depth,
+                                tokens=tokens)
         if "entropy_given_motion" in raw:  # a gated model: the MoD's entropy is where people
             raw = {**raw, "entropy": raw["entropy_given_motion"]}  # walk
         return mod_from_normalised(

@@ -251,7 +251,7 @@ def _load_costmap(args) -> tuple[Costmap, str | None, str | None]:
 def predict_from_clip(map_arg, clip: Path, checkpoint: Path | None):
     """``(MoD, checkpoint path)``: EgoMoD's prediction from one clip file (``egomod predict``'s
     ``.npz``: frames, pose, and for a world-frame encoder frame_poses and ego detections)."""
-    from egomod.predict import Predictor, read_clip
+    from egomod.predict import CLIP_EXTRAS, Predictor, read_clip
 
     if checkpoint is None:
         _, site = resolve_map_path(map_arg)
@@ -265,7 +265,7 @@ def predict_from_clip(map_arg, clip: Path, checkpoint: Path | None):
     if data.get("pose") is None:
         raise InvalidArgumentError(f"{_show(clip)}: the clip stores no pose (the robot's pose "
                                    "at its end); 'egomod predict --pose' takes one")
-    extra = {k: data[k] for k in ("frame_poses", "ego") if k in data}
+    extra = {k: data[k] for k in CLIP_EXTRAS if k in data}
     mod = pred.predict(data.get("frames"), data["pose"], **extra)
     mod.metadata["input"] = portable_path(clip)  # as given; a shipped clip as maps/<site>/..
     return mod, checkpoint

@@ -390,3 +390,74 @@ def test_egoflow_head_range_averages_the_head_and_foot_ranges_on_one_line_of_sig
         rel = got - centre
         assert math.hypot(*rel) == pytest.approx(expected_range, rel=1e-3)
         assert math.atan2(rel[1], rel[0]) == pytest.approx(bearing, abs=1e-9)
+
+
+def test_egoflow_depth_mask_is_the_people_a_depth_camera_sees():
+    """With mask='depth' the moving pixels are those nearer than the map: for a walker in the
+    open, the renderer's own pixels of it but its feet's last rows (within the 0.1 m margin
+    of the floor behind them); the walker coming at the robot is found on its line, heading
+    for the robot (tracks, head range)."""
+    from egomod.maps import Site
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    site = Site.load("office")
+    enc = make_encoder("egoflow", site="office", mask="depth", readout="tracks",
+                       head_range=True)
+    assert enc.inputs == ("frames", "frame_poses", "depth")
+    seg, groups, solids = walls_and_solids(site.geometry)
+    renderer = Renderer(seg, groups, enc.camera, solids=solids)
+    poses = still_poses(6.0, 3.6, math.pi / 2)
+    t = 0.25 * np.arange(8)
+    walker = np.stack([np.full(8, 6.0), 7.0 - 1.2 * t], axis=1)
+    rgbd = [renderer.render_rgbd(p, w[None], np.array([3]))
+            for p, w in zip(poses, walker, strict=True)]
+    clip = np.stack([c for c, _ in rgbd])
+    depth = np.stack([d for _, d in rgbd])
+    assert np.array_equal(clip[2], renderer.render(poses[2], walker[2][None], np.array([3])))
+    mask = enc.moving_mask(clip, poses, 2, depth)
+    truth = renderer.walker_mask(poses[2], walker[2][None], np.array([3]))
+    assert not (mask & ~truth).any() and mask.sum() >= 0.95 * truth.sum()
+    missed = np.unique(np.nonzero(truth & ~mask)[0])
+    assert missed.min() >= np.nonzero(truth)[0].max() - 2  # the lowest rows only
+    zero = make_encoder("egoflow", site="office", mask="depth", depth_margin_m=1e-4)
+    assert np.array_equal(zero.moving_mask(clip, poses, 2, depth), truth)
+    tok = enc.encode_inputs({"frames": clip[None], "frame_poses": poses[None],
+                             "depth": depth[None]})[0]
+    det = enc.flow_detections(clip, poses, depth)
+    assert len(det) >= 4
+    assert np.all(np.sin(det[:, 2]) < -0.95)  # south, toward the robot
+    assert np.all(np.abs(det[:, 0] - 6.0) < 0.3)
+    ch = {n: i for i, (n, _) in enumerate(EGOFLOW_CHANNELS)}
+    assert tok[:, ch["sum_sin"]].sum() < -3.0
+    with pytest.raises(InvalidArgumentError, match="missing \\['depth'\\]"):
+        enc.encode_inputs({"frames": clip[None], "frame_poses": poses[None]})
+    with pytest.raises(InvalidArgumentError, match="depth must be \\(1, 8, 128, 128\\)"):
+        enc.encode_inputs({"frames": clip[None], "frame_poses": poses[None],
+                           "depth": depth[None, :, :64]})
+    with pytest.raises(InvalidArgumentError, match="NaN or negative"):
+        enc.encode_inputs({"frames": clip[None], "frame_poses": poses[None],
+                           "depth": np.full((1, *depth.shape), np.nan, np.float32)})
+    with pytest.raises(ConfigError, match="mask must be one of"):
+        make_encoder("egoflow", site="office", mask="lidar")
+
+
+def test_a_dataset_with_depth_frames_feeds_the_depth_mask(tmp_path):
+    from egomod.errors import DatasetError
+    from egomod.sim.dataset import Dataset, DatasetConfig, generate
+
+    cfg = dict(site="office", scenes=("office_dense",), clips_per_scene=2, clip_stride_s=1.0,
+               horizons_s=(3.0, 5.0), warmup_s=2.0)
+    out = tmp_path / "ds"
+    generate(DatasetConfig(**cfg, depth_frames=True), out, progress=False)
+    sh = Dataset(out).load_shard("office_dense", ["frames", "depth", "frame_poses"])
+    assert sh["depth"].shape == sh["frames"].shape[:4] and sh["depth"].dtype == np.float16
+    assert np.isinf(sh["depth"]).any() or sh["depth"].max() <= 12.0
+    enc = make_encoder("egoflow", site="office", mask="depth")
+    encode_dataset(out, enc, progress=False)
+    f = load_features(out, enc, "office_dense")
+    direct = enc.tokens_of(sh["frames"][1], sh["frame_poses"][1], sh["depth"][1])
+    assert np.allclose(f[1], direct, atol=1e-2)
+    plain = tmp_path / "plain"
+    generate(DatasetConfig(**cfg), plain, progress=False)
+    with pytest.raises(DatasetError, match="depth_frames: true"):
+        encode_dataset(plain, enc, progress=False)

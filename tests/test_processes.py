@@ -342,3 +342,19 @@ def test_simulate_stops_its_workers_on_sigterm(tmp_path):
         proc.kill()
     assert not (out / LOCK_FILE).exists()
     assert not json.loads((out / MANIFEST).read_text())["complete"]
+
+
+def test_a_manifest_from_before_a_config_key_existed_resumes_with_its_default(tmp_path):
+    """A key added to DatasetConfig later (depth_frames) is missing from older manifests:
+    they resume as if it had its default; a dataset made with another value is refused."""
+    out = tmp_path / "old"
+    generate(DatasetConfig(**TINY), out, progress=False)
+    man = json.loads((out / MANIFEST).read_text())
+    del man["config"]["depth_frames"]
+    (out / MANIFEST).write_text(json.dumps(man))
+    landed = []
+    generate(DatasetConfig(**TINY), out, progress=False, on_shard=landed.append)
+    assert landed == []
+    with pytest.raises(DatasetError, match="another config \\(depth_frames: False there, True "
+                       "now\\)"):
+        generate(DatasetConfig(**{**TINY, "depth_frames": True}), out, progress=False)

@@ -222,6 +222,9 @@ def _load_inputs(ds, scene: str, inputs) -> dict:
     try:
         sh = ds.load_shard(scene, keys)
     except DatasetError as exc:
+        if "depth" in keys and not ds.config.depth_frames:
+            raise DatasetError(f"{exc}; the encoder needs depth images: simulate the dataset "
+                               f"with 'depth_frames: true' in its --config") from exc
         if "frame_poses" in keys:  # a dataset made before the shards held it
             raise DatasetError(f"{exc}; the encoder needs {list(inputs)}: regenerate the "
                                f"dataset with this version of egomod simulate") from exc

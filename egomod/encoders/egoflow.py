@@ -67,6 +67,9 @@ RESIDUAL_TESTS = ("either", "both")
 READOUTS = ("pairs", "tracks")
 """Values of :attr:`EgoFlowConfig.readout`."""
 
+MASKS = ("residual", "depth")
+"""Values of :attr:`EgoFlowConfig.mask`."""
+
 HEAD_RANGE_AGREEMENT = 0.35
 """``head_range`` uses the head's range only where it is within this fraction of the foot's
 (a blob whose top is not a head, a fragment, gives a range far from its foot's)."""
@@ -115,6 +118,15 @@ class EgoFlowConfig:
         Smallest blob of such pixels that counts as a walker [px].
     min_speed, max_speed : float
         Flow detections outside this speed range [m/s] are dropped (noise; mismatches).
+    mask : {"residual", "depth"}
+        Where the moving pixels come from. ``"residual"``: the frames against their
+        neighbours warped by the static world's flow (``residual_test``). ``"depth"``: a
+        depth camera beside the RGB one (input ``depth``, ``(T, H, W)`` horizontal distance
+        [m], inf beyond range): a pixel nearer than the map's static depth by more than
+        ``depth_margin_m`` is someone there (people, or anything the map lacks).
+    depth_margin_m : float
+        How much nearer than the map a depth pixel must be to count [m] (depth noise; the
+        map's own error).
     readout : {"pairs", "tracks"}
         How floor points become velocities. ``"pairs"``: each match between consecutive
         frames is one detection (0.25 s of walking). ``"tracks"``: matches chained over the
@@ -144,6 +156,8 @@ class EgoFlowConfig:
     min_blob_px: int = 6
     min_speed: float = 0.25
     max_speed: float = 3.0
+    mask: str = "residual"
+    depth_margin_m: float = 0.1
     readout: str = "pairs"
     head_range: bool = False
     person_height_m: float = 1.7
@@ -157,13 +171,16 @@ class EgoFlowConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"egoflow config: {key} must be a positive integer, got {v!r}")
         for key in ("clip_duration_s", "residual_grey", "max_speed", "person_height_m",
-                    "track_gate_m"):
+                    "track_gate_m", "depth_margin_m"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
         if self.residual_test not in RESIDUAL_TESTS:
             raise ConfigError(f"egoflow config: residual_test must be one of {RESIDUAL_TESTS}, "
                               f"got {self.residual_test!r}")
+        if self.mask not in MASKS:
+            raise ConfigError(f"egoflow config: mask must be one of {MASKS}, got "
+                              f"{self.mask!r}")
         if self.readout not in READOUTS:
             raise ConfigError(f"egoflow config: readout must be one of {READOUTS}, got "
                               f"{self.readout!r}")
@@ -200,6 +217,8 @@ class EgoFlowEncoder(VideoEncoder):
         if overrides:
             cfg = EgoFlowConfig(**{**cfg.to_dict(), **overrides})
         self.cfg = cfg
+        # a depth camera's images join the inputs when the mask comes from them
+        self.inputs = ("frames", "frame_poses") + (("depth",) if cfg.mask == "depth" else ())
         self.frames = cfg.frames
         self.grid = cfg.grid
         self.dim = len(EGOFLOW_CHANNELS)
@@ -244,11 +263,26 @@ class EgoFlowEncoder(VideoEncoder):
                 f"egoflow: frames are {clips.shape[2]} x {clips.shape[3]} px, the camera "
                 f"(site {self.cfg.site!r} + overrides {self.cfg.camera}) is {want[0]} x "
                 f"{want[1]}: give the dataset's camera in the encoder config")
-        return np.stack([self.tokens_of(c, p) for c, p in zip(clips, poses, strict=True)])
+        if self.cfg.mask != "depth":
+            return np.stack([self.tokens_of(c, p) for c, p in zip(clips, poses, strict=True)])
+        depth = np.asarray(batch["depth"], dtype=np.float32)
+        if depth.shape != clips.shape[:4]:
+            raise InvalidArgumentError(f"egoflow: depth must be {clips.shape[:4]} (one depth "
+                                       f"image per frame), got {depth.shape}")
+        if np.isnan(depth).any() or (depth < 0).any():
+            raise InvalidArgumentError("egoflow: depth must be distances >= 0 [m] (inf where "
+                                       "nothing is in range), got NaN or negative values")
+        return np.stack([self.tokens_of(c, p, depth=d)
+                         for c, p, d in zip(clips, poses, depth, strict=True)])
 
     # ------------------------------------------------------------------ one clip
-    def moving_mask(self, clip: np.ndarray, frame_poses: np.ndarray, f: int) -> np.ndarray:
+    def moving_mask(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
+                    depth: np.ndarray | None = None) -> np.ndarray:
         """``(H, W)`` bool: the pixels of frame ``f`` that moved by themselves.
+
+        With ``mask="depth"``: the pixels whose measured ``depth[f]`` is nearer than the map's
+        static depth (:meth:`egomod.sim.render.Renderer.depth`) by more than
+        ``depth_margin_m`` — someone standing or walking there. Otherwise the residual test:
 
         Frames ``f ∓ reference_gap`` (clamped to the clip) are warped into frame ``f`` by the
         flow the static world shows between the poses (:meth:`static_flow`); a pixel differs
@@ -263,6 +297,11 @@ class EgoFlowEncoder(VideoEncoder):
         import cv2
 
         d = self._renderer.depth(frame_poses[f])
+        if self.cfg.mask == "depth":
+            if depth is None:
+                raise InvalidArgumentError("egoflow with mask='depth' needs the clip's depth "
+                                           "images")
+            return np.asarray(depth[f], dtype=np.float32) < d - self.cfg.depth_margin_m
         img = clip[f].astype(np.float32)
         both = self.cfg.residual_test == "both"
         mask = np.full(d.shape, both, dtype=bool)
@@ -281,12 +320,14 @@ class EgoFlowEncoder(VideoEncoder):
                                 np.ones((2, 2), np.uint8)).astype(bool)
         return mask
 
-    def foot_points(self, clip: np.ndarray, frame_poses: np.ndarray, f: int) -> np.ndarray:
+    def foot_points(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
+                    depth: np.ndarray | None = None) -> np.ndarray:
         """World ``(x, y)`` [m] of the walkers in frame ``f``: the floor under each blob of
-        self-moving pixels (its lowest pixel, back-projected onto the floor), ``(n, 2)``."""
+        self-moving pixels (its lowest pixel, back-projected onto the floor), ``(n, 2)``;
+        ``depth`` the clip's depth images (``mask="depth"`` only)."""
         import cv2
 
-        mask = self.moving_mask(clip, frame_poses, f).astype(np.uint8)
+        mask = self.moving_mask(clip, frame_poses, f, depth).astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         out = []
         for k in range(1, n):
@@ -328,7 +369,8 @@ class EgoFlowEncoder(VideoEncoder):
             return foot
         return centre[:2] + rel * (0.5 * (head + r_foot) / r_foot)
 
-    def flow_detections(self, clip: np.ndarray, frame_poses: np.ndarray) -> np.ndarray:
+    def flow_detections(self, clip: np.ndarray, frame_poses: np.ndarray,
+                        depth: np.ndarray | None = None) -> np.ndarray:
         """World-frame detections from the clip's ego-motion-compensated frames: rows
         ``(x, y, α, speed)``.
 
@@ -342,7 +384,7 @@ class EgoFlowEncoder(VideoEncoder):
         from egomod.sim.detections import associate_nearest
 
         dt = self.cfg.clip_duration_s / self.frames
-        feet = [self.foot_points(clip, frame_poses, f) for f in range(1, len(clip) - 1)]
+        feet = [self.foot_points(clip, frame_poses, f, depth) for f in range(1, len(clip) - 1)]
         if self.cfg.readout == "tracks":
             return self._track_detections(feet, dt)
         rows = []
@@ -391,9 +433,11 @@ class EgoFlowEncoder(VideoEncoder):
                 rows.extend((q[0], q[1], heading, speed) for q in p)
         return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
-    def tokens_of(self, clip: np.ndarray, frame_poses: np.ndarray) -> np.ndarray:
-        """The ``(N, 16)`` tokens of one clip ``(T, H, W, 3)`` with its ``(T, 7)`` poses."""
-        det = self.flow_detections(clip, frame_poses)
+    def tokens_of(self, clip: np.ndarray, frame_poses: np.ndarray,
+                  depth: np.ndarray | None = None) -> np.ndarray:
+        """The ``(N, 16)`` tokens of one clip ``(T, H, W, 3)`` with its ``(T, 7)`` poses (and,
+        for ``mask="depth"``, its ``(T, H, W)`` depth images)."""
+        det = self.flow_detections(clip, frame_poses, depth)
         n = self.tokens
         out = np.zeros((n, self.dim), dtype=np.float32)
         pool = self.world.heading_pool(det[:, 0], det[:, 1], det[:, 2], bins=BINS)

@@ -13,7 +13,11 @@ One **sample** (paper §III-C, §V-C) is
   ``t_end < t ≤ t_end + T`` (``n ≪ T``: the network forecasts, it does not copy);
 * ``fov``: the robot's field-of-view mask ``(rows, cols)`` at ``t_end`` (the paper's "local
   observability" crop);
-* ``ego``: the egocentric detections ``(t, x, y, α)`` of the clip (Local-StefMap's input).
+* ``ego``: the egocentric detections ``(t, x, y, α)`` of the clip (Local-StefMap's input);
+* ``depth`` (only with ``depth_frames: true``): what a depth camera beside the RGB one saw,
+  ``(F, H, W)`` float16, per pixel the horizontal distance [m] to the first surface, people
+  included, inf beyond range (:meth:`egomod.sim.render.Renderer.render_rgbd`; the input of
+  ``egoflow`` with ``mask: depth``).
 
 A dataset directory holds one shard per scene (``shard_<scene>.npz``, written atomically)
 and ``manifest.json`` (site, the site's content hash, scenes, seed, resolved config, git SHA,
@@ -118,6 +122,10 @@ class DatasetConfig:
     test_scenes, val_scenes : int
         Scenes held out for testing and for validation (default 20 each), fewer in a small
         dataset (see :func:`split_scenes`).
+    depth_frames : bool
+        Also store each frame's depth image (``depth``, float16, about 2 bytes a pixel
+        before compression): for ``egoflow`` with ``mask: depth`` (a robot with an RGB-D
+        camera).
     """
 
     site: str = "hospital"
@@ -140,9 +148,13 @@ class DatasetConfig:
     ego_rate_hz: float = 2.5
     test_scenes: int = 20
     val_scenes: int = 20
+    depth_frames: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenes", tuple(str(s) for s in self.scenes))
+        if not isinstance(self.depth_frames, bool):
+            raise ConfigError(f"dataset config: depth_frames must be true or false, got "
+                              f"{self.depth_frames!r}")
         for key in ("family_count", "test_scenes", "val_scenes"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -371,6 +383,8 @@ def generate_scene(
     rng = np.random.default_rng([config.seed, scene_index])
     k_clips = config.clips_per_scene
     frames = np.zeros((k_clips, nf, camera.height_px, camera.width_px, 3), dtype=np.uint8)
+    depth = (np.zeros((k_clips, nf, camera.height_px, camera.width_px), dtype=np.float16)
+             if config.depth_frames else None)
     poses = np.zeros((k_clips, 7), dtype=np.float32)
     frame_poses = np.zeros((k_clips, nf, 7), dtype=np.float32)
     t_end = np.zeros(k_clips)
@@ -396,7 +410,10 @@ def generate_scene(
         clip_poses = pose_drive[1 : nf + 1]  # (F, 7): pose k at t0 + n·(k+1)/F
         for f in range(nf):
             ids, xy = positions_at(data, traj.record_dt, float(t_frames[f]))
-            frames[k, f] = renderer.render(clip_poses[f], xy, ids)
+            if depth is None:
+                frames[k, f] = renderer.render(clip_poses[f], xy, ids)
+            else:
+                frames[k, f], depth[k, f] = renderer.render_rgbd(clip_poses[f], xy, ids)
         poses[k] = clip_poses[-1]
         frame_poses[k] = clip_poses
         t_end[k] = t_frames[-1]
@@ -434,6 +451,8 @@ def generate_scene(
         "ego": np.concatenate(ego_rows) if ego_rows else np.zeros((0, 4), np.float32),
         "ego_offsets": np.asarray(ego_offsets, dtype=np.int64),
     }
+    if depth is not None:
+        out["depth"] = depth
     for h in config.horizons_s:
         out[config.horizon_key(h)] = hists[h]
     out["_grid"] = np.array(json.dumps(grid.to_dict()))
@@ -502,7 +521,10 @@ def _check_output_dir(out: Path, config: DatasetConfig, site, site_hash: str) ->
                 f"{out} was made from site {manifest['site']!r} with hash {old_hash[:12]}…; "
                 f"site {config.site!r} ({site.directory}) now hashes {site_hash[:12]}… (a "
                 "different or edited site): use a new --out")
-        old = manifest.get("config", {})
+        # a key the manifest lacks was added to the config since: it had its default then
+        defaults = {f.name: f.default for f in dataclasses.fields(DatasetConfig)
+                    if f.default is not dataclasses.MISSING}
+        old = {**defaults, **manifest.get("config", {})}
         new = config.to_dict()
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
         if diff:

@@ -303,6 +303,13 @@ def agent_colours(agent_ids) -> np.ndarray:
     return out
 
 
+def _to_rgb(img: np.ndarray) -> np.ndarray:
+    """The renderer's ``(3, H, W)`` float32 image as ``(H, W, 3)`` uint8 RGB (rounded)."""
+    img += 0.5
+    np.minimum(img, 255.0, out=img)  # every term is >= 0; shading may exceed 1 a little
+    return np.ascontiguousarray(img.astype(np.uint8).transpose(1, 2, 0))
+
+
 # ====================================================================== site geometry
 def walls_and_solids(geometry, *, heights: Mapping[str, float] | None = None
                      ) -> tuple[np.ndarray, np.ndarray, list[Solid]]:
@@ -609,10 +616,7 @@ class Renderer:
             agents/ids of the wrong shape.
         """
         img, _ = self._frame(pose, agents_xy, agent_ids)  # (3, H, W)
-        img += 0.5
-        np.minimum(img, 255.0, out=img)  # every term is >= 0; shading may exceed 1 a little
-        out = img.astype(np.uint8)
-        return np.ascontiguousarray(out.transpose(1, 2, 0))
+        return _to_rgb(img)
 
     def depth(self, pose) -> np.ndarray:
         """The static scene's depth at ``pose``: what a depth camera would see with nobody there.
@@ -625,9 +629,28 @@ class Renderer:
             where nothing is within ``camera.max_range_m``.
         """
         _, depth = self._frame(pose, None, None)
+        return self._to_depth(depth)
+
+    def _to_depth(self, depth: np.ndarray) -> np.ndarray:
+        """The depth buffer as float32 [m], inf beyond ``camera.max_range_m``."""
         out = depth.astype(np.float32)
         out[~(out <= self.camera.max_range_m)] = np.inf
         return out
+
+    def render_rgbd(self, pose, agents_xy=None, agent_ids=None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`render`'s frame and what a depth camera would see with it.
+
+        Returns
+        -------
+        rgb : numpy.ndarray
+            ``(H, W, 3)`` uint8, identical to :meth:`render`.
+        depth : numpy.ndarray
+            ``(H, W)`` float32: per pixel the horizontal distance [m] along its ray to the
+            first surface, pedestrians included (:meth:`depth` is the same with nobody
+            there); inf where nothing is within ``camera.max_range_m``.
+        """
+        img, depth = self._frame(pose, agents_xy, agent_ids)  # (3, H, W)
+        return _to_rgb(img), self._to_depth(depth)
 
     def walker_mask(self, pose, agents_xy, agent_ids) -> np.ndarray:
         """``(H, W)`` bool: the pixels where a pedestrian is the nearest thing the camera sees.
