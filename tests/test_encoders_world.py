@@ -461,3 +461,45 @@ def test_a_dataset_with_depth_frames_feeds_the_depth_mask(tmp_path):
     generate(DatasetConfig(**cfg), plain, progress=False)
     with pytest.raises(DatasetError, match="depth_frames: true"):
         encode_dataset(plain, enc, progress=False)
+
+
+def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp_path):
+    """The whole chain for an RGB-D robot: a dataset with depth images, a model trained on
+    egoflow(mask='depth') tokens, a prediction from a clip file that holds its depth (and a
+    one-line refusal of a clip without)."""
+    import torch
+
+    from egomod.cli import main
+    from egomod.predict import Predictor
+    from egomod.sim.dataset import Dataset, DatasetConfig, generate
+    from egomod.train import TrainConfig, train
+
+    torch.set_num_threads(1)
+    data = tmp_path / "rgbd"
+    generate(DatasetConfig(site="office", scenes=("office_base", "office_dense", "office_fast"),
+                           clips_per_scene=4, clip_stride_s=1.0, horizons_s=(3.0,),
+                           warmup_s=2.0, depth_frames=True), data, progress=False)
+    encoder = {"name": "egoflow", "mask": "depth", "readout": "tracks", "head_range": True}
+    run = tmp_path / "run"
+    train(data, run, TrainConfig(horizon_s=3.0, preset="world", epochs=1, batch_size=4,
+                                 encoder=encoder), progress=False)
+    pred = Predictor.from_checkpoint(run / "best.pt")
+    assert pred.encoder.config["mask"] == "depth"
+    scene = Dataset(data).splits["test"][0]
+    sh = Dataset(data).load_shard(scene, ["frames", "poses", "frame_poses", "depth"])
+    mod = pred.predict(sh["frames"][0], sh["poses"][0], frame_poses=sh["frame_poses"][0],
+                       depth=sh["depth"][0])
+    assert mod.flow.shape == pred.grid.shape
+    with pytest.raises(InvalidArgumentError, match="reads a depth camera: the clip needs its "
+                                                   "'depth' images"):
+        pred.predict(sh["frames"][0], sh["poses"][0], frame_poses=sh["frame_poses"][0])
+    clip = tmp_path / "clip.npz"
+    np.savez(clip, frames=sh["frames"][0], pose=sh["poses"][0],
+             frame_poses=sh["frame_poses"][0], depth=sh["depth"][0])
+    assert main(["predict", "--checkpoint", str(run / "best.pt"), "--clip", str(clip),
+                 "--out", str(tmp_path / "mod.npz")]) == 0
+    no_depth = tmp_path / "rgb_only.npz"
+    np.savez(no_depth, frames=sh["frames"][0], pose=sh["poses"][0],
+             frame_poses=sh["frame_poses"][0])
+    assert main(["predict", "--checkpoint", str(run / "best.pt"), "--clip", str(no_depth),
+                 "--out", str(tmp_path / "mod2.npz")]) == 2
