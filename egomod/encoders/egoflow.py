@@ -175,15 +175,11 @@ class EgoFlowConfig:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
-        if self.residual_test not in RESIDUAL_TESTS:
-            raise ConfigError(f"egoflow config: residual_test must be one of {RESIDUAL_TESTS}, "
-                              f"got {self.residual_test!r}")
-        if self.mask not in MASKS:
-            raise ConfigError(f"egoflow config: mask must be one of {MASKS}, got "
-                              f"{self.mask!r}")
-        if self.readout not in READOUTS:
-            raise ConfigError(f"egoflow config: readout must be one of {READOUTS}, got "
-                              f"{self.readout!r}")
+        for key, allowed in (("residual_test", RESIDUAL_TESTS), ("mask", MASKS),
+                             ("readout", READOUTS)):
+            if getattr(self, key) not in allowed:
+                raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
+                                  f"{getattr(self, key)!r}")
         if not isinstance(self.head_range, bool):
             raise ConfigError(f"egoflow config: head_range must be true or false, got "
                               f"{self.head_range!r}")
