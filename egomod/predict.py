@@ -278,7 +278,7 @@ class Predictor:
         return f
 
     def tokens(self, frames: np.ndarray | None, pose, *, frame_poses=None, ego=None,
-               depth=None               ) -> np.ndarray:
+               depth=None) -> np.ndarray:
         """The encoder's ``(N, D)`` tokens of one clip.
 
         A video encoder reads ``frames`` only; the world-frame encoders also need
