@@ -185,9 +185,11 @@ def _ood_clip(encoder, frame_size) -> np.ndarray:
 
 
 def _empty_clip_tokens(encoder, inputs: dict) -> np.ndarray | None:
-    """Tokens of a clip in which the robot sees nobody: for a world encoder, the scene's
-    first clip with its person detections removed; ``None`` for a video encoder (it uses
-    the test clip with the least image motion instead)."""
+    """Tokens of a clip in which the robot sees nobody: for an encoder of the person
+    detections, the scene's first clip with its detections removed; ``None`` for one that
+    reads the frames (a video encoder, ``egoflow``: the test clip without detections and with
+    the least motion in its tokens' first nine channels is used instead — ``flowstats``'
+    motion channels, ``egoflow``'s heading bins and count)."""
     if "ego" not in encoder.inputs:
         return None
     batch = {"ego": [np.zeros((0, 4))]}
@@ -232,7 +234,7 @@ def _ablation_inputs(ds, predictor, inputs: dict, other_tokens: np.ndarray, rng
         # each clip's tokens from a clip of another test scene (another crowd), same pose
         "vision: other scene": (other_tokens[rng.integers(0, len(other_tokens), k)], poses),
     }
-    if "frames" in enc.inputs and inputs["frames"] is not None:
+    if tuple(enc.inputs) == ("frames",) and inputs["frames"] is not None:  # a video encoder
         last = inputs["frames"][idx_motion, -1]
         static = enc.encode(np.repeat(last[None], predictor.frames, axis=0))
         ood = _ood_clip(enc, inputs["frames"].shape[2:4])
@@ -257,7 +259,7 @@ def table2(ds, predictor, horizon_s: float, *, seed: int = 0, progress: bool = F
 
     scenes = test_scenes(ds)
     encode_dataset(ds.path, predictor.encoder, progress=False, scenes=scenes)
-    frames = "frames" in predictor.encoder.inputs
+    frames = tuple(predictor.encoder.inputs) == ("frames",)  # static / OOD: video encoders
     rng = np.random.default_rng(seed)
     per: dict[str, list[dict]] = {}
     for i, s in enumerate(_progress(scenes, progress, "Table II")):

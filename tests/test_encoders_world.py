@@ -503,3 +503,10 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
              frame_poses=sh["frame_poses"][0])
     assert main(["predict", "--checkpoint", str(run / "best.pt"), "--clip", str(no_depth),
                  "--out", str(tmp_path / "mod2.npz")]) == 2
+    # Table II runs on it: the clip ablations, without the video encoders' frame ablations
+    from egomod.evaluate import table2
+
+    rows = table2(Dataset(data), pred, 3.0)
+    assert [r["ablation"] for r in rows] == ["baseline", "vision: no_motion", "vision: motion",
+                                             "vision: other scene", "pose: random",
+                                             "pose: initial"]
