@@ -59,21 +59,14 @@ def _given_mask_encoder(**config):
 
 def _scene(args):
     """Truth and the token sets (mask × read-out) of one scene's clips."""
-    import yaml
-
     from egomod.encoders.egoflow import EgoFlowEncoder
-    from egomod.maps import Site
-    from egomod.probe import visible_motion
-    from egomod.sim.dataset import Dataset, positions_at, scene_crowd
-    from egomod.sim.scene import parse_scene
+    from egomod.probe import dataset_crowd, visible_motion
+    from egomod.sim.dataset import Dataset, positions_at
 
     data, scene = args
     ds = Dataset(data)
     cfg = ds.config
-    site = Site.load(cfg.site)
-    sc = parse_scene(yaml.safe_load(ds.manifest["scene_files"][scene]["yaml"]), name=scene,
-                     places=site.places, geometry=site.geometry)
-    crowd = scene_crowd(cfg, ds.scenes.index(scene), sc, site.geometry)
+    crowd = dataset_crowd(ds, scene)
     truth = visible_motion(ds, scene, crowd=crowd)
     site_keys = {"site": cfg.site, "camera": dict(cfg.camera)}
     residual = {m: EgoFlowEncoder(residual_test=m, **site_keys) for m in ("both", "either")}

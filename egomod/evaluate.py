@@ -206,6 +206,12 @@ ABLATIONS = ("baseline", "vision: no_motion", "vision: motion", "vision: other s
 video encoder (``flowstats``, ``vjepa2``)."""
 
 
+def _is_video_encoder(encoder) -> bool:
+    """Whether ``encoder`` reads the frames alone (``flowstats``, ``vjepa2``): the encoders the
+    frame ablations (``static``, ``OOD``) are for."""
+    return tuple(encoder.inputs) == ("frames",)
+
+
 def _ablation_inputs(ds, predictor, inputs: dict, other_tokens: np.ndarray, rng
                      ) -> dict[str, tuple]:
     """Each ablation's (tokens, poses) for one test scene."""
@@ -234,7 +240,7 @@ def _ablation_inputs(ds, predictor, inputs: dict, other_tokens: np.ndarray, rng
         # each clip's tokens from a clip of another test scene (another crowd), same pose
         "vision: other scene": (other_tokens[rng.integers(0, len(other_tokens), k)], poses),
     }
-    if tuple(enc.inputs) == ("frames",) and inputs["frames"] is not None:  # a video encoder
+    if _is_video_encoder(enc) and inputs["frames"] is not None:
         last = inputs["frames"][idx_motion, -1]
         static = enc.encode(np.repeat(last[None], predictor.frames, axis=0))
         ood = _ood_clip(enc, inputs["frames"].shape[2:4])
@@ -259,7 +265,7 @@ def table2(ds, predictor, horizon_s: float, *, seed: int = 0, progress: bool = F
 
     scenes = test_scenes(ds)
     encode_dataset(ds.path, predictor.encoder, progress=False, scenes=scenes)
-    frames = tuple(predictor.encoder.inputs) == ("frames",)  # static / OOD: video encoders
+    frames = _is_video_encoder(predictor.encoder)  # for the static / OOD ablations
     rng = np.random.default_rng(seed)
     per: dict[str, list[dict]] = {}
     for i, s in enumerate(_progress(scenes, progress, "Table II")):

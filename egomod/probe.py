@@ -72,8 +72,8 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED,
                    crowd=None) -> np.ndarray:
     """The true mean world-frame velocity of the walkers each clip of ``scene`` saw.
 
-    ``crowd``: the scene's :func:`egomod.sim.dataset.scene_crowd` when the caller has
-    simulated it already (None: simulated here).
+    ``crowd``: the scene's :func:`dataset_crowd` when the caller has simulated it already
+    (None: simulated here).
 
     Returns
     -------
@@ -83,25 +83,15 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED,
         ``n = 0``), the number of different people in view at some frame (walking or not),
         and the pairs' :func:`view_geometry` (NaN when ``n = 0``).
     """
-    import yaml
 
     from egomod.maps import Site
     from egomod.sim.camera import CameraConfig, yaw_from_pose
-    from egomod.sim.dataset import scene_crowd
     from egomod.sim.detections import SensorModel
     from egomod.sim.render import walls_and_solids
-    from egomod.sim.scene import parse_scene
 
     cfg = dataset.config
     site = Site.load(cfg.site)
-    entry = dataset.manifest.get("scene_files", {}).get(scene)
-    if entry is None:
-        raise DatasetError(f"{dataset.path}: the manifest holds no scene file for {scene!r} "
-                           f"(a dataset made before manifests recorded them)")
-    traj = crowd if crowd is not None else scene_crowd(
-        cfg, dataset.scenes.index(scene),
-        parse_scene(yaml.safe_load(entry["yaml"]), name=scene, places=site.places,
-                    geometry=site.geometry), site.geometry)
+    traj = crowd if crowd is not None else dataset_crowd(dataset, scene)
     data = traj.data
     camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
                                      **cfg.camera})
@@ -133,6 +123,25 @@ def visible_motion(dataset, scene: str, *, min_speed: float = DEFAULT_MIN_SPEED,
             out[k, :2] = v.mean(axis=0)
             out[k, 4:6] = view_geometry(np.concatenate(cams), np.concatenate(pos), v)
     return out
+
+
+def dataset_crowd(dataset, scene: str):
+    """The crowd of a dataset's ``scene`` simulated again, exactly as the dataset did
+    (:func:`egomod.sim.dataset.scene_crowd` on the scene file its manifest keeps)."""
+    import yaml
+
+    from egomod.maps import Site
+    from egomod.sim.dataset import scene_crowd
+    from egomod.sim.scene import parse_scene
+
+    entry = dataset.manifest.get("scene_files", {}).get(scene)
+    if entry is None:
+        raise DatasetError(f"{dataset.path}: the manifest holds no scene file for {scene!r} "
+                           f"(a dataset made before manifests recorded them)")
+    site = Site.load(dataset.config.site)
+    sc = parse_scene(yaml.safe_load(entry["yaml"]), name=scene, places=site.places,
+                     geometry=site.geometry)
+    return scene_crowd(dataset.config, dataset.scenes.index(scene), sc, site.geometry)
 
 
 def view_geometry(camera_xy, walker_xy, walker_v) -> tuple[float, float]:

@@ -451,8 +451,10 @@ def test_a_dataset_with_depth_frames_feeds_the_depth_mask(tmp_path):
     generate(DatasetConfig(**cfg, depth_frames=True), out, progress=False)
     sh = Dataset(out).load_shard("office_dense", ["frames", "depth", "frame_poses"])
     assert sh["depth"].shape == sh["frames"].shape[:4] and sh["depth"].dtype == np.float16
-    assert np.isinf(sh["depth"]).any() or sh["depth"].max() <= 12.0
     enc = make_encoder("egoflow", site="office", mask="depth")
+    finite = sh["depth"][np.isfinite(sh["depth"])].astype(np.float64)  # inf: beyond range
+    assert finite.size and finite.min() > 0
+    assert finite.max() <= enc.camera.max_range_m + 0.01  # float16 rounding
     encode_dataset(out, enc, progress=False)
     f = load_features(out, enc, "office_dense")
     direct = enc.tokens_of(sh["frames"][1], sh["frame_poses"][1], sh["depth"][1])

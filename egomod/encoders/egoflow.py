@@ -350,11 +350,8 @@ class EgoFlowEncoder(VideoEncoder):
         (where the two agree within :data:`HEAD_RANGE_AGREEMENT`; else ``foot``)."""
         from egomod.sim.camera import camera_centre
 
-        cam = self.camera
-        sx, ty = (u - cam.cx) / cam.fx, (v_top - cam.cy) / cam.fy
-        cp, sp = math.cos(cam.pitch_rad), math.sin(cam.pitch_rad)
-        fwd, left, up = cp - ty * sp, -sx, -sp - ty * cp  # base frame ray
-        centre = camera_centre(pose, cam)
+        fwd, left, up = self._pixel_ray(u, v_top)
+        centre = camera_centre(pose, self.camera)
         rise = self.cfg.person_height_m - centre[2]
         if rise <= 0 or up <= 1e-6:
             return foot  # a head below the camera, or a ray that does not rise
@@ -471,16 +468,21 @@ class EgoFlowEncoder(VideoEncoder):
             uv[ok] = proj
         return uv - self._uv
 
+    def _pixel_ray(self, u: float, v: float) -> tuple[float, float, float]:
+        """``(forward, left, up)``: the base-frame ray through continuous pixel ``(u, v)``, as
+        :func:`egomod.sim.camera.pixel_rays` (not normalised)."""
+        cam = self.camera
+        sx, ty = (u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy
+        cp, sp = math.cos(cam.pitch_rad), math.sin(cam.pitch_rad)
+        return cp - ty * sp, -sx, -sp - ty * cp
+
     def _floor_point(self, u: float, v: float, pose: np.ndarray) -> np.ndarray | None:
         """World ``(x, y)`` [m] of the floor seen at continuous pixel ``(u, v)``, or None when
         that ray does not go down to the floor within range."""
         from egomod.sim.camera import camera_centre, yaw_from_pose
 
         cam = self.camera
-        sx = (u - cam.cx) / cam.fx
-        ty = (v - cam.cy) / cam.fy
-        cp, sp = math.cos(cam.pitch_rad), math.sin(cam.pitch_rad)
-        fwd, left, up = cp - ty * sp, -sx, -sp - ty * cp  # base frame ray
+        fwd, left, up = self._pixel_ray(u, v)
         if up >= -1e-6:
             return None
         centre = camera_centre(pose, cam)
