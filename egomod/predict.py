@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from egomod.errors import EgoModError, InvalidArgumentError
+from egomod.errors import CheckpointError, EgoModError, InvalidArgumentError
 from egomod.grid import GridSpec, check_cell_budget
 from egomod.mod import MapOfDynamics
 
@@ -232,7 +232,20 @@ class Predictor:
         self.source = source
         self.grid = GridSpec.from_dict(checkpoint["grid"])
         self.bins = int(checkpoint.get("bins", 8))
-        self.encoder = encoder_from_config(checkpoint["encoder"])
+        encoder = dict(checkpoint["encoder"])
+        trained = checkpoint.get("encoder_version")  # written since egoflow version 3
+        if trained is None and encoder.get("name") == "egoflow":
+            # written before version 3: its egoflow had neither check; read clips as it did
+            from egomod.encoders.egoflow import VERSION_2_CHECKS
+
+            encoder = {**VERSION_2_CHECKS, **encoder}
+        self.encoder = encoder_from_config(encoder)
+        if trained is not None and trained != self.encoder.version:
+            name = self.encoder.name
+            raise CheckpointError(
+                f"{source}: trained on {name} version {trained} tokens, but this egomod's "
+                f"{name} is version {self.encoder.version} and reads clips differently: "
+                f"retrain on its tokens, or predict with the egomod that trained it")
         self.model = EgoMoD(ModelConfig.from_dict(checkpoint["model_config"]))
         self.model.load_state_dict(checkpoint["model_state"])
         self.model.eval()

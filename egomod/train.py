@@ -720,6 +720,7 @@ def train(
                 "entropy_scale": float(ds.manifest["normalisation"]["entropy_scale"]),
             },
             "encoder": encoder.to_dict(),
+            "encoder_version": encoder.version,  # its tokens change with it (Predictor)
             "model_config": model_cfg.to_dict(),
             "loss_config": asdict(loss_cfg),
             "train": config.to_dict(),

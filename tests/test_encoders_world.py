@@ -16,7 +16,7 @@ from egomod.encoders import (
     make_encoder,
 )
 from egomod.encoders.world import WorldTokens
-from egomod.errors import ConfigError, InvalidArgumentError
+from egomod.errors import CheckpointError, ConfigError, InvalidArgumentError
 from egomod.probe import sign_accuracy
 from egomod.sim.camera import pose_from_xy_yaw
 
@@ -187,6 +187,118 @@ def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns(test):
     # what the tokens pool: the summed heading points north
     resultant = math.atan2(np.sin(det[:, 2]).sum(), np.cos(det[:, 2]).sum())
     assert abs(resultant - math.pi / 2) < math.radians(30)
+
+
+def _office_renderer(enc):
+    from egomod.maps import Site
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    seg, groups, solids = walls_and_solids(Site.load("office").geometry)
+    return Renderer(seg, groups, enc.camera, solids=solids)
+
+
+def test_egoflow_finds_nobody_when_the_robot_drives_past_walls_and_furniture():
+    """Nobody there; the robot drives 1.4 m south-west past the office's tables and a wall
+    corner. What the residual test then finds is its own motion: pixels it uncovers (nothing
+    to predict them from) and the walls' shading, which changes with the view. Each check of
+    version 3 removes part of it; together, all."""
+    v3 = make_encoder("egoflow", site="office")
+    renderer = _office_renderer(v3)
+    yaw = 5 * math.pi / 4
+    t = 0.25 * np.arange(8)
+    poses = np.stack([pose_from_xy_yaw(12.0 + 0.8 * k * math.cos(yaw),
+                                       8.0 + 0.8 * k * math.sin(yaw), yaw) for k in t])
+    clip = np.stack([renderer.render(p) for p in poses])
+    found = {}
+    for vis in (False, True):
+        for foot in (False, True):
+            enc = make_encoder("egoflow", site="office", check_visibility=vis, check_foot=foot)
+            found[vis, foot] = len(enc.flow_detections(clip, poses))
+    assert found[False, False] >= 10  # version 2
+    assert found[True, False] > 0 and found[False, True] > 0
+    assert found[True, True] == 0
+    assert len(v3.flow_detections(clip, poses)) == 0  # the default
+
+
+def test_egoflow_static_flow_hides_what_the_other_pose_cannot_see():
+    """From its own pose every static point is visible. After a step past a table, the points
+    the check hides are hidden: a depth image four times finer, taken from the second pose,
+    has something nearer on the line to each of them (an independent ray-cast)."""
+    from egomod.maps import Site
+    from egomod.sim.camera import CameraConfig, camera_centre
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    enc = make_encoder("egoflow", site="office")
+    renderer = _office_renderer(enc)
+    p0 = pose_from_xy_yaw(8.0, 6.0, 0.4)
+    d0 = renderer.depth(p0)
+    same = enc.static_flow(d0, p0, p0, depth1=d0)
+    known = np.isfinite(d0)
+    assert np.isfinite(same[known]).all()
+    assert np.abs(same[known]).max() < 1e-6
+    p1 = pose_from_xy_yaw(8.3, 5.3, 0.4)  # 0.76 m on, to the right
+    plain = enc.static_flow(d0, p0, p1)
+    checked = enc.static_flow(d0, p0, p1, depth1=renderer.depth(p1))
+    land = enc._uv + plain
+    h, w = d0.shape
+    with np.errstate(invalid="ignore"):
+        in_view = (known & (land[..., 0] >= 0) & (land[..., 0] < w) & (land[..., 1] >= 0)
+                   & (land[..., 1] < h))  # what leaves the view has no prediction either way
+    hidden = in_view & ~np.isfinite(checked[..., 0])
+    assert hidden.sum() >= 100
+    fine = 4
+    cam = CameraConfig.from_dict({**enc.camera.to_dict(), "width_px": w * fine,
+                                  "height_px": h * fine})
+    seg, groups, solids = walls_and_solids(Site.load("office").geometry)
+    d_fine = Renderer(seg, groups, cam, solids=solids).depth(p1)
+    iv, iu = (land[hidden][:, ::-1] * fine).astype(int).T
+    yaw = 0.4
+    rays = enc._rays[hidden]
+    world = np.stack([math.cos(yaw) * rays[:, 0] - math.sin(yaw) * rays[:, 1],
+                      math.sin(yaw) * rays[:, 0] + math.cos(yaw) * rays[:, 1]], axis=1)
+    pts = camera_centre(p0, enc.camera)[:2] + world * d0[hidden][:, None]
+    rng = np.hypot(*(pts - camera_centre(p1, enc.camera)[:2]).T)
+    assert np.mean(rng > d_fine[iv, iu] + 0.02) >= 0.95
+
+
+def test_egoflow_foot_check_drops_a_blob_on_a_wall_and_keeps_one_on_the_floor():
+    """A blob whose lowest pixel shows a wall would put its walker's foot on the floor behind
+    that wall: dropped with check_foot, kept without; a blob on open floor is kept."""
+    from egomod.encoders.egoflow import EgoFlowEncoder
+
+    class GivenMask(EgoFlowEncoder):
+        given = None
+
+        def moving_mask(self, clip, frame_poses, f, depth=None):
+            return self.given
+
+    pose = pose_from_xy_yaw(3.0, 3.0, 0.0)
+    poses = np.stack([pose] * 8)
+    probe = make_encoder("egoflow", site="office")
+    d = probe._renderer.depth(pose)
+    h, w = d.shape
+    rows = np.arange(h)[:, None]
+    floor_like = np.array([[probe._floor_point(u + 0.5, v + 1.0, pose) is not None
+                            for u in range(w)] for v in range(h)])
+    # a pixel whose floor point is far behind what the map shows there is on a wall
+    wall = np.zeros((h, w), bool)
+    floor = np.zeros((h, w), bool)
+    for v in range(h // 2, h - 4):
+        for u in range(4, w - 4):
+            if not floor_like[v, u]:
+                continue
+            r = np.hypot(*(probe._floor_point(u + 0.5, v + 1.0, pose) - pose[:2]))
+            wall[v, u] = np.isfinite(d[v, u]) and r > 1.5 * d[v, u] + 0.5
+            floor[v, u] = abs(r - d[v, u]) < 0.05 * r
+    assert wall.any() and floor.any()
+    clip = np.zeros((8, h, w, 3), np.uint8)
+    for where, kept in ((wall, 0), (floor, 1)):
+        v, u = np.argwhere(where)[0]
+        blob = (rows >= v - 3) & (rows <= v) & (np.abs(np.arange(w)[None] - u) <= 1)
+        for check, n in ((True, kept), (False, 1)):
+            enc = GivenMask(site="office", check_foot=check)
+            enc.given = blob
+            assert len(enc.foot_points(clip, poses, 3)) == n, (where is wall, check)
 
 
 def test_encode_dataset_with_world_encoders(tmp_path):
@@ -487,6 +599,20 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
                                  encoder=encoder), progress=False)
     pred = Predictor.from_checkpoint(run / "best.pt")
     assert pred.encoder.config["mask"] == "depth"
+    # the checkpoint knows which egoflow made its tokens; another version's is refused
+    assert pred.checkpoint["encoder_version"] == pred.encoder.version == 3
+    old = tmp_path / "v2.pt"
+    torch.save({**pred.checkpoint, "encoder_version": 2}, old)
+    with pytest.raises(CheckpointError, match="trained on egoflow version 2 tokens, but this "
+                                              "egomod's egoflow is version 3"):
+        Predictor.from_checkpoint(old)
+    # one written before the version was recorded reads clips as version 2 did
+    legacy = {k: v for k, v in pred.checkpoint.items() if k != "encoder_version"}
+    legacy["encoder"] = {k: v for k, v in legacy["encoder"].items()
+                         if k not in ("check_visibility", "check_foot")}
+    torch.save(legacy, old)
+    cfg = Predictor.from_checkpoint(old).encoder.config
+    assert cfg["check_visibility"] is False and cfg["check_foot"] is False
     scene = Dataset(data).splits["test"][0]
     sh = Dataset(data).load_shard(scene, ["frames", "poses", "frame_poses", "depth"])
     mod = pred.predict(sh["frames"][0], sh["poses"][0], frame_poses=sh["frame_poses"][0],

@@ -19,9 +19,15 @@ in its images. This encoder
    body overlaps its own outline 0.75 s earlier or later (one walking along the line of
    sight) leaves almost nothing (on the hospital family the probe reads the walkers'
    north–south direction better from the one-sided test's tokens, 0.656 against 0.594:
-   docs/encoders.md);
+   docs/encoders.md). A pixel is compared with a warped frame only where the static point
+   it sees is visible from that frame's pose (``check_visibility``): one the robot's motion
+   uncovers, beside furniture or a wall corner, has nothing to be predicted from;
 3. back-projects the lowest pixel of every blob of such pixels onto the floor plane: a
-   walker's floor point in the world frame, per inner frame;
+   walker's floor point in the world frame, per inner frame; a blob whose floor point would
+   lie behind the wall or furniture the map shows at that pixel is no walker's foot and is
+   dropped (``check_foot``: what is left on walls, whose shading changes with the view).
+   Version 3 added both checks (version 2 had neither: on drives through the empty office,
+   2.4 false detections per clip against 0.3, benchmarks/egoflow_empty_drives.py);
 4. matches floor points between consecutive frames by nearest neighbour (the paper's trivial
    association): a world position, heading and speed per match (*flow detections*;
    ``readout="tracks"`` chains the matches over the clip and fits one velocity per chain,
@@ -70,6 +76,20 @@ READOUTS = ("pairs", "tracks")
 MASKS = ("residual", "depth")
 """Values of :attr:`EgoFlowConfig.mask`."""
 
+VISIBILITY_TOLERANCE = (0.05, 0.03)
+"""``(absolute [m], relative)``: a static point is visible from another pose when its
+horizontal range from there is at most that pose's static depth at the pixel it lands on plus
+``0.05 m + 3 %`` of the range (the depth image's pixel footprint; ``check_visibility``)."""
+
+FOOT_TOLERANCE = (0.1, 0.05)
+"""``(absolute [m], relative)``: with ``check_foot`` a blob's floor point may be at most this
+much (``0.1 m + 5 %``) farther than the static surface the map puts at its lowest pixel."""
+
+VERSION_2_CHECKS = {"check_visibility": False, "check_foot": False}
+"""The config keys that make this encoder read clips as version 2 did (a checkpoint written
+before version 3 records no ``encoder_version`` and lacks these keys: ``Predictor`` adds
+them)."""
+
 HEAD_RANGE_AGREEMENT = 0.35
 """``head_range`` uses the head's range only where it is within this fraction of the foot's
 (a blob whose top is not a head, a fragment, gives a range far from its foot's)."""
@@ -112,6 +132,16 @@ class EgoFlowConfig:
         ``"either"``: a pixel that differs from either warped neighbour moved by itself (the
         walker and its ghosts); ``"both"``: only one that differs from both (the walker,
         without ghosts; version 1's test).
+    check_visibility : bool
+        Compare a pixel with a neighbour frame only where the static point it sees is visible
+        from that frame's pose (not hidden there behind a wall corner or furniture): a pixel
+        the robot's motion uncovers has nothing to be predicted from. Without it (version 2)
+        such pixels count as moving, along every occluding edge the robot drives past.
+    check_foot : bool
+        Keep a blob only where the floor point under its lowest pixel is not behind the static
+        surface the map puts at that pixel (:data:`FOOT_TOLERANCE`): a person whose foot is
+        there would be hidden by it. Drops what is left on walls and furniture (their shading
+        changes with the view; their edges), which back-projects onto floor behind them.
     reference_gap : int
         Frames between a frame and the two it is compared with.
     min_blob_px : int
@@ -152,6 +182,8 @@ class EgoFlowConfig:
     clip_duration_s: float = 2.0
     residual_grey: float = 30.0
     residual_test: str = "either"
+    check_visibility: bool = True
+    check_foot: bool = True
     reference_gap: int = 3
     min_blob_px: int = 6
     min_speed: float = 0.25
@@ -180,9 +212,10 @@ class EgoFlowConfig:
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
-        if not isinstance(self.head_range, bool):
-            raise ConfigError(f"egoflow config: head_range must be true or false, got "
-                              f"{self.head_range!r}")
+        for key in ("head_range", "check_visibility", "check_foot"):
+            if not isinstance(getattr(self, key), bool):
+                raise ConfigError(f"egoflow config: {key} must be true or false, got "
+                                  f"{getattr(self, key)!r}")
         if self.min_track_points < 2:
             raise ConfigError(f"egoflow config: min_track_points must be >= 2, got "
                               f"{self.min_track_points}")
@@ -201,7 +234,10 @@ class EgoFlowEncoder(VideoEncoder):
     """World-frame tokens of what moved by itself in an egocentric clip (module doc)."""
 
     name = "egoflow"
-    version = 2  # 2: the one-sided residual test by default (residual_test="either")
+    # 2: the one-sided residual test by default (residual_test="either");
+    # 3: the visibility check on the warp and the foot check by default (check_visibility,
+    #    check_foot)
+    version = 3
     inputs = ("frames", "frame_poses")
 
     def __init__(self, config: EgoFlowConfig | None = None, **overrides: Any):
@@ -281,8 +317,10 @@ class EgoFlowEncoder(VideoEncoder):
         ``depth_margin_m`` — someone standing or walking there. Otherwise the residual test:
 
         Frames ``f ∓ reference_gap`` (clamped to the clip) are warped into frame ``f`` by the
-        flow the static world shows between the poses (:meth:`static_flow`); a pixel differs
-        from a prediction where something moved in the world between the two frames. With
+        flow the static world shows between the poses (:meth:`static_flow`; with
+        ``check_visibility`` not where the point is hidden from the other pose: no
+        prediction, no test); a pixel differs from a prediction where something moved in the
+        world between the two frames. With
         ``residual_test="either"`` a pixel that differs from one of the two predictions
         counts: the walker at frame ``f`` and its ghosts (the background where it was at
         ``f ∓ gap``), all three of which move on with the walker. With ``"both"`` it must
@@ -303,7 +341,9 @@ class EgoFlowEncoder(VideoEncoder):
         mask = np.full(d.shape, both, dtype=bool)
         gap = self.cfg.reference_gap
         for g in (max(0, f - gap), min(len(clip) - 1, f + gap)):
-            st = self.static_flow(d, frame_poses[f], frame_poses[g])
+            # the static depth at g tells which of frame f's points frame g saw at all
+            dg = self._renderer.depth(frame_poses[g]) if self.cfg.check_visibility else None
+            st = self.static_flow(d, frame_poses[f], frame_poses[g], depth1=dg)
             mx = (self._uv[..., 0] + st[..., 0] - 0.5).astype(np.float32)
             my = (self._uv[..., 1] + st[..., 1] - 0.5).astype(np.float32)
             pred = cv2.remap(clip[g].astype(np.float32), mx, my, cv2.INTER_LINEAR,
@@ -319,12 +359,21 @@ class EgoFlowEncoder(VideoEncoder):
     def foot_points(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
                     depth: np.ndarray | None = None) -> np.ndarray:
         """World ``(x, y)`` [m] of the walkers in frame ``f``: the floor under each blob of
-        self-moving pixels (its lowest pixel, back-projected onto the floor), ``(n, 2)``;
-        ``depth`` the clip's depth images (``mask="depth"`` only)."""
+        self-moving pixels (its lowest pixel, back-projected onto the floor; with
+        ``check_foot`` only where that floor point is not behind the static surface the map
+        puts at the pixel), ``(n, 2)``; ``depth`` the clip's depth images (``mask="depth"``
+        only)."""
         import cv2
 
-        mask = self.moving_mask(clip, frame_poses, f, depth).astype(np.uint8)
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        from egomod.sim.camera import camera_centre
+
+        mask = self.moving_mask(clip, frame_poses, f, depth)
+        # the static depth again (1 ms): moving_mask is the one place a mask comes from
+        static = self._renderer.depth(frame_poses[f]) if self.cfg.check_foot else None
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
+                                                               connectivity=8)
+        centre = camera_centre(frame_poses[f], self.camera)
+        tol_m, tol_rel = FOOT_TOLERANCE
         out = []
         for k in range(1, n):
             if stats[k, cv2.CC_STAT_AREA] < self.cfg.min_blob_px:
@@ -335,6 +384,11 @@ class EgoFlowEncoder(VideoEncoder):
             cols = np.flatnonzero(labels[bottom] == k)
             p = self._floor_point(float(np.median(cols)) + 0.5, float(bottom) + 1.0,
                                   frame_poses[f])
+            if p is not None and self.cfg.check_foot:
+                # a foot this far away would be behind the wall or furniture seen there
+                behind = static[bottom, cols].max() * (1 + tol_rel) + tol_m
+                if math.hypot(p[0] - centre[0], p[1] - centre[1]) > behind:
+                    p = None
             if p is not None and self.cfg.head_range:
                 left, width = stats[k, cv2.CC_STAT_LEFT], stats[k, cv2.CC_STAT_WIDTH]
                 p = self._head_ranged(p, left + 0.5 * width, float(stats[k, cv2.CC_STAT_TOP]),
@@ -448,10 +502,16 @@ class EgoFlowEncoder(VideoEncoder):
         return out
 
     # ------------------------------------------------------------------ geometry
-    def static_flow(self, depth: np.ndarray, pose0: np.ndarray, pose1: np.ndarray
-                    ) -> np.ndarray:
-        """``(H, W, 2)`` flow [px] the static world shows from ``pose0`` to ``pose1`` (NaN
-        where the depth is unknown: nothing in range)."""
+    def static_flow(self, depth: np.ndarray, pose0: np.ndarray, pose1: np.ndarray,
+                    depth1: np.ndarray | None = None) -> np.ndarray:
+        """``(H, W, 2)`` flow [px] the static world shows from ``pose0`` to ``pose1``.
+
+        ``depth`` is the static depth at ``pose0`` (``(H, W)``, horizontal [m]). NaN where it
+        is unknown (nothing in range) and, given ``depth1`` (the static depth at ``pose1``),
+        where the point is hidden from ``pose1``: its horizontal range from there exceeds
+        ``depth1`` at the pixel it lands on by more than :data:`VISIBILITY_TOLERANCE`
+        (a nearer wall or piece of furniture is in the way there).
+        """
         from egomod.sim.camera import camera_centre, project_points, yaw_from_pose
 
         yaw = float(yaw_from_pose(pose0))
@@ -466,7 +526,38 @@ class EgoFlowEncoder(VideoEncoder):
             proj, z = project_points(pts[ok], pose1, self.camera)
             proj[z <= 0.05] = np.nan
             uv[ok] = proj
+        if depth1 is not None:
+            uv[~self._visible_from(pts, uv, pose1, depth1)] = np.nan
         return uv - self._uv
+
+    def _visible_from(self, pts: np.ndarray, uv: np.ndarray, pose: np.ndarray,
+                      depth: np.ndarray) -> np.ndarray:
+        """``(H, W)`` bool: the world points ``pts`` ``(H, W, 3)``, seen at continuous pixels
+        ``uv`` ``(H, W, 2)`` from ``pose``, are not behind the static depth ``depth`` there
+        (False where ``uv`` is NaN or off the image).
+
+        "There" is the farthest of the four pixel centres around ``uv``: a surface seen at a
+        grazing angle changes depth by a lot from one pixel to the next, and a point between
+        two of them is visible if it is in front of either.
+        """
+        from egomod.sim.camera import camera_centre
+
+        h, w = depth.shape
+        with np.errstate(invalid="ignore"):
+            inside = ((uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0)
+                      & (uv[..., 1] < h))
+        u = np.where(inside, uv[..., 0] - 0.5, 0.0)
+        v = np.where(inside, uv[..., 1] - 0.5, 0.0)
+        u0 = np.clip(np.floor(u), 0, w - 1).astype(int)
+        v0 = np.clip(np.floor(v), 0, h - 1).astype(int)
+        u1, v1 = np.minimum(u0 + 1, w - 1), np.minimum(v0 + 1, h - 1)
+        there = np.maximum(np.maximum(depth[v0, u0], depth[v0, u1]),
+                           np.maximum(depth[v1, u0], depth[v1, u1]))
+        centre = camera_centre(pose, self.camera)
+        rng = np.hypot(pts[..., 0] - centre[0], pts[..., 1] - centre[1])
+        tol_m, tol_rel = VISIBILITY_TOLERANCE
+        with np.errstate(invalid="ignore"):
+            return inside & (rng <= there + tol_m + tol_rel * rng)
 
     def _pixel_ray(self, u: float, v: float) -> tuple[float, float, float]:
         """``(forward, left, up)``: the base-frame ray through continuous pixel ``(u, v)``, as
