@@ -78,8 +78,8 @@ MASKS = ("residual", "depth")
 
 VISIBILITY_TOLERANCE = (0.05, 0.03)
 """``(absolute [m], relative)``: a static point is visible from another pose when its
-horizontal range from there is at most that pose's static depth at the pixel it lands on plus
-``0.05 m + 3 %`` of the range (the depth image's pixel footprint; ``check_visibility``)."""
+horizontal range from there is at most that pose's static depth around where it lands (the
+farthest of the four nearest pixels) plus ``0.05 m + 3 %`` of the range (``check_visibility``)."""
 
 FOOT_TOLERANCE = (0.1, 0.05)
 """``(absolute [m], relative)``: with ``check_foot`` a blob's floor point may be at most this
@@ -509,8 +509,8 @@ class EgoFlowEncoder(VideoEncoder):
         ``depth`` is the static depth at ``pose0`` (``(H, W)``, horizontal [m]). NaN where it
         is unknown (nothing in range) and, given ``depth1`` (the static depth at ``pose1``),
         where the point is hidden from ``pose1``: its horizontal range from there exceeds
-        ``depth1`` at the pixel it lands on by more than :data:`VISIBILITY_TOLERANCE`
-        (a nearer wall or piece of furniture is in the way there).
+        ``depth1`` around where it lands by more than :data:`VISIBILITY_TOLERANCE` (a nearer
+        wall or piece of furniture is in the way there; :meth:`_visible_from`).
         """
         from egomod.sim.camera import camera_centre, project_points, yaw_from_pose
 
