@@ -264,6 +264,7 @@ class EgoFlowEncoder(VideoEncoder):
         self._rays = rays / np.hypot(rays[..., 0], rays[..., 1])[..., None]  # unit horizontal
         h, w = self.camera.height_px, self.camera.width_px
         self._uv = np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), axis=-1)
+        self._depths: dict[bytes, np.ndarray] = {}  # _static_depth's last few poses
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any], *, device: str | None = None
@@ -330,7 +331,7 @@ class EgoFlowEncoder(VideoEncoder):
         """
         import cv2
 
-        d = self._renderer.depth(frame_poses[f])
+        d = self._static_depth(frame_poses[f])
         if self.cfg.mask == "depth":
             if depth is None:
                 raise InvalidArgumentError("egoflow with mask='depth' needs the clip's depth "
@@ -342,7 +343,7 @@ class EgoFlowEncoder(VideoEncoder):
         gap = self.cfg.reference_gap
         for g in (max(0, f - gap), min(len(clip) - 1, f + gap)):
             # the static depth at g tells which of frame f's points frame g saw at all
-            dg = self._renderer.depth(frame_poses[g]) if self.cfg.check_visibility else None
+            dg = self._static_depth(frame_poses[g]) if self.cfg.check_visibility else None
             st = self.static_flow(d, frame_poses[f], frame_poses[g], depth1=dg)
             mx = (self._uv[..., 0] + st[..., 0] - 0.5).astype(np.float32)
             my = (self._uv[..., 1] + st[..., 1] - 0.5).astype(np.float32)
@@ -368,8 +369,7 @@ class EgoFlowEncoder(VideoEncoder):
         from egomod.sim.camera import camera_centre
 
         mask = self.moving_mask(clip, frame_poses, f, depth)
-        # the static depth again (1 ms): moving_mask is the one place a mask comes from
-        static = self._renderer.depth(frame_poses[f]) if self.cfg.check_foot else None
+        static = self._static_depth(frame_poses[f]) if self.cfg.check_foot else None
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
                                                                connectivity=8)
         centre = camera_centre(frame_poses[f], self.camera)
@@ -502,6 +502,19 @@ class EgoFlowEncoder(VideoEncoder):
         return out
 
     # ------------------------------------------------------------------ geometry
+    def _static_depth(self, pose: np.ndarray) -> np.ndarray:
+        """The map's static depth at ``pose`` (:meth:`egomod.sim.render.Renderer.depth`),
+        remembered for the last 16 poses: a clip's frames each need it up to four times
+        (as the frame tested, as two frames' reference, for the foot check). Read only."""
+        key = np.asarray(pose, dtype=np.float64).tobytes()
+        d = self._depths.get(key)
+        if d is None:
+            if len(self._depths) >= 16:
+                self._depths.pop(next(iter(self._depths)))
+            d = self._depths[key] = self._renderer.depth(pose)
+            d.setflags(write=False)
+        return d
+
     def static_flow(self, depth: np.ndarray, pose0: np.ndarray, pose1: np.ndarray,
                     depth1: np.ndarray | None = None) -> np.ndarray:
         """``(H, W, 2)`` flow [px] the static world shows from ``pose0`` to ``pose1``.
