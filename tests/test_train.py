@@ -131,6 +131,9 @@ def _ddp_grad_worker(rank, port, out):
     loss.backward()
     if rank == 0:
         torch.save({n: q.grad for n, q in model.named_parameters()}, out)
+    # as train() does: a rank that tears gloo down while its peer is still writing can be
+    # aborted (SIGABRT, "terminate called without an active exception"; seen once in CI)
+    dist.barrier()
     dist.destroy_process_group()
 
 
