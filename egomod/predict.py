@@ -225,7 +225,7 @@ class Predictor:
     def __init__(self, checkpoint: dict, *, source: str = "checkpoint"):
         import torch
 
-        from egomod.encoders import encoder_from_config
+        from egomod.encoders import ENCODERS, encoder_from_config
         from egomod.model import EgoMoD, ModelConfig
 
         self.checkpoint = checkpoint
@@ -234,11 +234,8 @@ class Predictor:
         self.bins = int(checkpoint.get("bins", 8))
         encoder = dict(checkpoint["encoder"])
         trained = checkpoint.get("encoder_version")  # written since egoflow version 3
-        if trained is None and encoder.get("name") == "egoflow":
-            # written before version 3: its egoflow had neither check; read clips as it did
-            from egomod.encoders.egoflow import VERSION_2_CHECKS
-
-            encoder = {**VERSION_2_CHECKS, **encoder}
+        if trained is None and encoder.get("name") in ENCODERS:
+            encoder = ENCODERS[encoder["name"]].unversioned_config(encoder)
         self.encoder = encoder_from_config(encoder)
         if trained is not None and trained != self.encoder.version:
             name = self.encoder.name

@@ -189,12 +189,12 @@ def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns(test):
     assert abs(resultant - math.pi / 2) < math.radians(30)
 
 
-def _office_renderer(enc):
+def _office_renderer(camera):
     from egomod.maps import Site
     from egomod.sim.render import Renderer, walls_and_solids
 
     seg, groups, solids = walls_and_solids(Site.load("office").geometry)
-    return Renderer(seg, groups, enc.camera, solids=solids)
+    return Renderer(seg, groups, camera, solids=solids)
 
 
 def test_egoflow_finds_nobody_when_the_robot_drives_past_walls_and_furniture():
@@ -203,7 +203,7 @@ def test_egoflow_finds_nobody_when_the_robot_drives_past_walls_and_furniture():
     to predict them from) and the walls' shading, which changes with the view. Each check of
     version 3 removes part of it; together, all."""
     v3 = make_encoder("egoflow", site="office")
-    renderer = _office_renderer(v3)
+    renderer = _office_renderer(v3.camera)
     yaw = 5 * math.pi / 4
     t = 0.25 * np.arange(8)
     poses = np.stack([pose_from_xy_yaw(12.0 + 0.8 * k * math.cos(yaw),
@@ -224,12 +224,10 @@ def test_egoflow_static_flow_hides_what_the_other_pose_cannot_see():
     """From its own pose every static point is visible. After a step past a table, the points
     the check hides are hidden: a depth image four times finer, taken from the second pose,
     has something nearer on the line to each of them (an independent ray-cast)."""
-    from egomod.maps import Site
     from egomod.sim.camera import CameraConfig, camera_centre
-    from egomod.sim.render import Renderer, walls_and_solids
 
     enc = make_encoder("egoflow", site="office")
-    renderer = _office_renderer(enc)
+    renderer = _office_renderer(enc.camera)
     p0 = pose_from_xy_yaw(8.0, 6.0, 0.4)
     d0 = renderer.depth(p0)
     same = enc.static_flow(d0, p0, p0, depth1=d0)
@@ -249,14 +247,9 @@ def test_egoflow_static_flow_hides_what_the_other_pose_cannot_see():
     fine = 4
     cam = CameraConfig.from_dict({**enc.camera.to_dict(), "width_px": w * fine,
                                   "height_px": h * fine})
-    seg, groups, solids = walls_and_solids(Site.load("office").geometry)
-    d_fine = Renderer(seg, groups, cam, solids=solids).depth(p1)
+    d_fine = _office_renderer(cam).depth(p1)
     iv, iu = (land[hidden][:, ::-1] * fine).astype(int).T
-    yaw = 0.4
-    rays = enc._rays[hidden]
-    world = np.stack([math.cos(yaw) * rays[:, 0] - math.sin(yaw) * rays[:, 1],
-                      math.sin(yaw) * rays[:, 0] + math.cos(yaw) * rays[:, 1]], axis=1)
-    pts = camera_centre(p0, enc.camera)[:2] + world * d0[hidden][:, None]
+    pts = enc.static_points(d0, p0)[hidden][:, :2]
     rng = np.hypot(*(pts - camera_centre(p1, enc.camera)[:2]).T)
     assert np.mean(rng > d_fine[iv, iu] + 0.02) >= 0.95
 
@@ -278,16 +271,15 @@ def test_egoflow_foot_check_drops_a_blob_on_a_wall_and_keeps_one_on_the_floor():
     d = probe._renderer.depth(pose)
     h, w = d.shape
     rows = np.arange(h)[:, None]
-    floor_like = np.array([[probe._floor_point(u + 0.5, v + 1.0, pose) is not None
-                            for u in range(w)] for v in range(h)])
     # a pixel whose floor point is far behind what the map shows there is on a wall
     wall = np.zeros((h, w), bool)
     floor = np.zeros((h, w), bool)
     for v in range(h // 2, h - 4):
         for u in range(4, w - 4):
-            if not floor_like[v, u]:
+            p = probe._floor_point(u + 0.5, v + 1.0, pose)
+            if p is None:
                 continue
-            r = np.hypot(*(probe._floor_point(u + 0.5, v + 1.0, pose) - pose[:2]))
+            r = np.hypot(*(p - pose[:2]))
             wall[v, u] = np.isfinite(d[v, u]) and r > 1.5 * d[v, u] + 0.5
             floor[v, u] = abs(r - d[v, u]) < 0.05 * r
     assert wall.any() and floor.any()

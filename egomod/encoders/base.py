@@ -92,6 +92,14 @@ class VideoEncoder(abc.ABC):
         """``{"name": ..., **config}``; :func:`encoder_from_config` rebuilds the encoder."""
         return {"name": self.name, **self.config}
 
+    @classmethod
+    def unversioned_config(cls, config: Mapping[str, Any]) -> dict[str, Any]:
+        """``config`` (as :meth:`to_dict` wrote it) from a checkpoint that recorded no encoder
+        version (written before checkpoints did), made to read clips as the encoder that
+        trained it: as it is, unless a later version changed what a default does (an
+        encoder that did overrides this)."""
+        return dict(config)
+
     def identity(self) -> dict[str, Any]:
         """What :func:`cache_key` hashes: :meth:`to_dict` without :attr:`location_keys`, with
         :attr:`version` when set."""

@@ -87,8 +87,8 @@ much (``0.1 m + 5 %``) farther than the static surface the map puts at its lowes
 
 VERSION_2_CHECKS = {"check_visibility": False, "check_foot": False}
 """The config keys that make this encoder read clips as version 2 did (a checkpoint written
-before version 3 records no ``encoder_version`` and lacks these keys: ``Predictor`` adds
-them)."""
+before version 3 records no ``encoder_version`` and lacks these keys:
+:meth:`EgoFlowEncoder.unversioned_config` adds them)."""
 
 HEAD_RANGE_AGREEMENT = 0.35
 """``head_range`` uses the head's range only where it is within this fraction of the foot's
@@ -274,6 +274,11 @@ class EgoFlowEncoder(VideoEncoder):
     @property
     def config(self) -> dict[str, Any]:
         return self.cfg.to_dict()
+
+    @classmethod
+    def unversioned_config(cls, config: Mapping[str, Any]) -> dict[str, Any]:
+        # written before version 3, which added the checks on by default: without them
+        return {**VERSION_2_CHECKS, **config}
 
     def _encode_batch(self, clips: np.ndarray) -> np.ndarray:
         raise InvalidArgumentError(
@@ -525,14 +530,9 @@ class EgoFlowEncoder(VideoEncoder):
         ``depth1`` around where it lands by more than :data:`VISIBILITY_TOLERANCE` (a nearer
         wall or piece of furniture is in the way there; :meth:`_visible_from`).
         """
-        from egomod.sim.camera import camera_centre, project_points, yaw_from_pose
+        from egomod.sim.camera import project_points
 
-        yaw = float(yaw_from_pose(pose0))
-        c, s = math.cos(yaw), math.sin(yaw)
-        r = self._rays  # base frame, horizontal part of unit length
-        world = np.stack([c * r[..., 0] - s * r[..., 1], s * r[..., 0] + c * r[..., 1],
-                          r[..., 2]], axis=-1)  # (H, W, 3), horizontal norm 1
-        pts = camera_centre(pose0, self.camera) + world * depth[..., None]  # (H, W, 3)
+        pts = self.static_points(depth, pose0)
         ok = np.isfinite(depth)
         uv = np.full(depth.shape + (2,), np.nan)
         if ok.any():
@@ -542,6 +542,18 @@ class EgoFlowEncoder(VideoEncoder):
         if depth1 is not None:
             uv[~self._visible_from(pts, uv, pose1, depth1)] = np.nan
         return uv - self._uv
+
+    def static_points(self, depth: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """``(H, W, 3)`` world points [m] seen at each pixel from ``pose`` at horizontal
+        distances ``depth`` ``(H, W)`` (inf / NaN where the depth is)."""
+        from egomod.sim.camera import camera_centre, yaw_from_pose
+
+        yaw = float(yaw_from_pose(pose))
+        c, s = math.cos(yaw), math.sin(yaw)
+        r = self._rays  # base frame, horizontal part of unit length
+        world = np.stack([c * r[..., 0] - s * r[..., 1], s * r[..., 0] + c * r[..., 1],
+                          r[..., 2]], axis=-1)  # (H, W, 3), horizontal norm 1
+        return camera_centre(pose, self.camera) + world * depth[..., None]
 
     def _visible_from(self, pts: np.ndarray, uv: np.ndarray, pose: np.ndarray,
                       depth: np.ndarray) -> np.ndarray:
