@@ -45,14 +45,15 @@ range (``EgoFlowConfig.readout``, ``head_range``)."""
 
 
 def _given_mask_encoder(**config):
-    """An ``egoflow`` encoder that reads its mask from ``masks`` (set per clip: one ``(H, W)``
-    bool array per frame) instead of computing its residual test."""
+    """An ``egoflow`` encoder that reads its masks from ``masks`` (set per clip: per frame, what
+    :meth:`EgoFlowEncoder.masks_of` gives: the ``(H, W)`` bool mask and the one-sided test's
+    two halves, or None) instead of computing its residual test."""
     from egomod.encoders.egoflow import EgoFlowEncoder
 
     class GivenMaskEgoFlow(EgoFlowEncoder):
-        masks: list[np.ndarray] = []
+        masks: list[tuple] = []
 
-        def moving_mask(self, clip, frame_poses, f, depth=None):
+        def masks_of(self, clip, frame_poses, f, depth=None):
             return self.masks[f]
 
     return GivenMaskEgoFlow(**config)
@@ -81,9 +82,9 @@ def _scene(args):
         masks = {m: [None] * nf for m in MASKS}
         for f in range(1, nf - 1):  # the read-out looks at the inner frames only
             for m, enc in residual.items():
-                masks[m][f] = enc.moving_mask(clip, poses, f)
+                masks[m][f] = enc.masks_of(clip, poses, f)
             ids, xy = positions_at(crowd.data, crowd.record_dt, float(t_frames[f]))
-            masks["oracle"][f] = renderer.walker_mask(poses[f], xy, ids)
+            masks["oracle"][f] = renderer.walker_mask(poses[f], xy, ids), None
         for m in MASKS:
             for r, reader in readers.items():
                 reader.masks = masks[m]

@@ -234,15 +234,17 @@ class Predictor:
         self.bins = int(checkpoint.get("bins", 8))
         encoder = dict(checkpoint["encoder"])
         trained = checkpoint.get("encoder_version")  # written since egoflow version 3
-        if trained is None and encoder.get("name") in ENCODERS:
-            encoder = ENCODERS[encoder["name"]].unversioned_config(encoder)
+        name = encoder.get("name")
+        if name in ENCODERS:
+            cls = ENCODERS[name]
+            as_trained = cls.config_of_version(encoder, trained)
+            if as_trained is None:
+                raise CheckpointError(
+                    f"{source}: trained on {name} version {trained} tokens, but this egomod's "
+                    f"{name} is version {cls.version} and cannot read clips as that version "
+                    f"did: retrain on its tokens, or predict with the egomod that trained it")
+            encoder = as_trained
         self.encoder = encoder_from_config(encoder)
-        if trained is not None and trained != self.encoder.version:
-            name = self.encoder.name
-            raise CheckpointError(
-                f"{source}: trained on {name} version {trained} tokens, but this egomod's "
-                f"{name} is version {self.encoder.version} and reads clips differently: "
-                f"retrain on its tokens, or predict with the egomod that trained it")
         self.model = EgoMoD(ModelConfig.from_dict(checkpoint["model_config"]))
         self.model.load_state_dict(checkpoint["model_state"])
         self.model.eval()

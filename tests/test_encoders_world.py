@@ -166,6 +166,69 @@ def test_egoflow_one_sided_test_sees_a_walker_on_the_line_of_sight(heading):
     assert np.all((found["either"][:, 1] > 4.5) & (found["either"][:, 1] < 7.5))
 
 
+@pytest.mark.parametrize("heading", [-math.pi / 2, math.pi / 2])
+def test_egoflow_foot_is_the_walkers_at_the_frame_not_its_nearest_ghosts(heading):
+    """A walker comes straight at a still robot from 8.5 m (or walks away from 5 m) at
+    1.2 m/s: with the one-sided test its blob holds the walker and its ghosts 0.75 s before
+    and after, and the blob's lowest row is the foot of whichever is nearest. ``current_foot``
+    (version 4) finds the foot the walker has at each inner frame, within 0.15 m of its front
+    (the renderer's people are 0.25 m cylinders: the camera sees the front; measured
+    0.00-0.09 m), and with ``head_range`` its head as well (0.05-0.17 m); the blob's lowest
+    row (version 3) is 0.3-1.1 m nearer (measured 0.94, 0.82, 0.83, 0.90, 0.60, 0.30 m
+    coming, 0.29-0.93 m going away)."""
+    from egomod.encoders.egoflow import VERSION_3_KEYS
+    from egomod.sim.camera import camera_centre
+
+    poses = still_poses(6.0, 3.6, math.pi / 2)
+    t = 0.25 * np.arange(8)
+    y0 = 8.5 if heading < 0 else 5.0
+    walker = np.stack([np.full(8, 6.0), y0 + 1.2 * t * math.sin(heading)], axis=1)
+    errors = {}
+    for name, keys in (("current", {}), ("current, head range", {"head_range": True}),
+                       ("lowest", {"current_foot": False}), ("version 3", VERSION_3_KEYS)):
+        enc = make_encoder("egoflow", site="office", **keys)
+        renderer = _office_renderer(enc.camera)
+        clip = np.stack([renderer.render(p, w[None], np.array([3]))
+                         for p, w in zip(poses, walker, strict=True)])
+        centre = camera_centre(poses[0], enc.camera)[:2]
+        errors[name] = []
+        for f in range(1, 7):
+            sight = (walker[f] - centre) / np.linalg.norm(walker[f] - centre)
+            front = walker[f] - 0.25 * sight
+            feet = enc.foot_points(clip, poses, f)
+            errors[name].append(np.linalg.norm(feet - front, axis=1).min())
+    assert max(errors["current"]) < 0.15
+    assert max(errors["current, head range"]) < 0.25  # its top is the walker's head at f too
+    assert min(errors["lowest"]) > 0.25 and np.mean(errors["lowest"]) > 0.6
+    # version 3's opening put the blob a pixel lower still: nearer again
+    assert np.mean(errors["version 3"]) > np.mean(errors["lowest"])
+
+
+def test_egoflow_mask_opening_keeps_the_two_by_two_squares_in_place():
+    """The residual mask is cleaned by an opening with a 2 x 2 square: the union of the
+    2 x 2 squares of pixels inside it, nothing moved. OpenCV's ``MORPH_OPEN`` with that
+    kernel (versions 1-3, ``shifted_opening``) moves each blob one pixel down and right."""
+    import cv2
+
+    enc = make_encoder("egoflow", site="office")
+    shifted = make_encoder("egoflow", site="office", shifted_opening=True)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        mask = rng.random((24, 24)) < 0.55
+        squares = np.zeros_like(mask)
+        for y in range(23):
+            for x in range(23):
+                if mask[y:y + 2, x:x + 2].all():
+                    squares[y:y + 2, x:x + 2] = True
+        assert np.array_equal(enc._opened(mask), squares)
+        assert np.array_equal(shifted._opened(mask), cv2.morphologyEx(
+            mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)).astype(bool))
+    block = np.zeros((8, 8), bool)
+    block[2:5, 2:5] = True
+    assert np.array_equal(enc._opened(block), block)
+    assert np.array_equal(shifted._opened(block), np.roll(block, (1, 1), axis=(0, 1)))
+
+
 @pytest.mark.parametrize("test", ["either", "both"])
 def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns(test):
     from egomod.maps import Site
@@ -262,8 +325,8 @@ def test_egoflow_foot_check_drops_a_blob_on_a_wall_and_keeps_one_on_the_floor():
     class GivenMask(EgoFlowEncoder):
         given = None
 
-        def moving_mask(self, clip, frame_poses, f, depth=None):
-            return self.given
+        def masks_of(self, clip, frame_poses, f, depth=None):
+            return self.given, None
 
     pose = pose_from_xy_yaw(3.0, 3.0, 0.0)
     poses = np.stack([pose] * 8)
@@ -591,20 +654,29 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
                                  encoder=encoder), progress=False)
     pred = Predictor.from_checkpoint(run / "best.pt")
     assert pred.encoder.config["mask"] == "depth"
-    # the checkpoint knows which egoflow made its tokens; another version's is refused
-    assert pred.checkpoint["encoder_version"] == pred.encoder.version == 3
-    old = tmp_path / "v2.pt"
-    torch.save({**pred.checkpoint, "encoder_version": 2}, old)
-    with pytest.raises(CheckpointError, match="trained on egoflow version 2 tokens, but this "
-                                              "egomod's egoflow is version 3"):
+    # the checkpoint knows which egoflow made its tokens; an older version's is read as that
+    # version read clips (the keys it lacked at their old values), a newer one is refused
+    assert pred.checkpoint["encoder_version"] == pred.encoder.version == 4
+    old = tmp_path / "old.pt"
+    v3 = {**pred.checkpoint, "encoder_version": 3}
+    v3["encoder"] = {k: v for k, v in v3["encoder"].items()
+                     if k not in ("current_foot", "shifted_opening")}
+    torch.save(v3, old)
+    cfg = Predictor.from_checkpoint(old).encoder.config
+    assert cfg["current_foot"] is False and cfg["shifted_opening"] is True
+    assert cfg["check_visibility"] is True and cfg["check_foot"] is True
+    torch.save({**pred.checkpoint, "encoder_version": 5}, old)
+    with pytest.raises(CheckpointError, match="trained on egoflow version 5 tokens, but this "
+                                              "egomod's egoflow is version 4 and cannot"):
         Predictor.from_checkpoint(old)
     # one written before the version was recorded reads clips as version 2 did
-    legacy = {k: v for k, v in pred.checkpoint.items() if k != "encoder_version"}
-    legacy["encoder"] = {k: v for k, v in legacy["encoder"].items()
+    legacy = {k: v for k, v in v3.items() if k != "encoder_version"}
+    legacy["encoder"] = {k: v for k, v in v3["encoder"].items()
                          if k not in ("check_visibility", "check_foot")}
     torch.save(legacy, old)
     cfg = Predictor.from_checkpoint(old).encoder.config
     assert cfg["check_visibility"] is False and cfg["check_foot"] is False
+    assert cfg["current_foot"] is False and cfg["shifted_opening"] is True
     scene = Dataset(data).splits["test"][0]
     sh = Dataset(data).load_shard(scene, ["frames", "poses", "frame_poses", "depth"])
     mod = pred.predict(sh["frames"][0], sh["poses"][0], frame_poses=sh["frame_poses"][0],

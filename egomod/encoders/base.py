@@ -93,12 +93,14 @@ class VideoEncoder(abc.ABC):
         return {"name": self.name, **self.config}
 
     @classmethod
-    def unversioned_config(cls, config: Mapping[str, Any]) -> dict[str, Any]:
-        """``config`` (as :meth:`to_dict` wrote it) from a checkpoint that recorded no encoder
-        version (written before checkpoints did), made to read clips as the encoder that
-        trained it: as it is, unless a later version changed what a default does (an
-        encoder that did overrides this)."""
-        return dict(config)
+    def config_of_version(cls, config: Mapping[str, Any], version: int | None
+                          ) -> dict[str, Any] | None:
+        """``config`` (as :meth:`to_dict` wrote it) from a checkpoint trained on tokens of
+        encoder ``version`` (None: written before checkpoints recorded it), made to read clips
+        as that version did; None where this encoder cannot. Here: as it is, for the current
+        version or an unrecorded one; an encoder whose later versions only changed what a
+        default does fills the old defaults in (``egoflow``)."""
+        return dict(config) if version is None or version == cls.version else None
 
     def identity(self) -> dict[str, Any]:
         """What :func:`cache_key` hashes: :meth:`to_dict` without :attr:`location_keys`, with

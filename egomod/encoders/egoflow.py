@@ -22,12 +22,18 @@ in its images. This encoder
    docs/encoders.md). A pixel is compared with a warped frame only where the static point
    it sees is visible from that frame's pose (``check_visibility``): one the robot's motion
    uncovers, beside furniture or a wall corner, has nothing to be predicted from;
-3. back-projects the lowest pixel of every blob of such pixels onto the floor plane: a
-   walker's floor point in the world frame, per inner frame; a blob whose floor point would
-   lie behind the wall or furniture the map shows at that pixel is no walker's foot and is
-   dropped (``check_foot``: what is left on walls, whose shading changes with the view).
-   Version 3 added both checks (version 2 had neither: on drives through the empty office,
-   2.4 false detections per clip against 0.3, benchmarks/egoflow_empty_drives.py);
+3. back-projects the foot of every blob of such pixels onto the floor plane: a walker's
+   floor point in the world frame, per inner frame. A blob holds the walker and its ghosts;
+   its foot is the walker's at frame ``f`` (``current_foot``, version 4): of the lowest
+   rows of its pixels that differ from frame ``f − 3`` and of those that differ from
+   ``f + 3`` (each the lower of the walker's foot and one ghost's), the higher (version 3
+   took the blob's lowest row: the nearest silhouette's foot, up to 0.75 s of walking
+   nearer, and its mask's opening moved every blob a pixel down, ``shifted_opening``). A
+   blob whose floor point would lie behind the wall or furniture the map shows at that
+   pixel is no walker's foot and is dropped (``check_foot``: what is left on walls, whose
+   shading changes with the view). Version 3 added both checks (version 2 had neither: on
+   drives through the empty office, 2.4 false detections per clip against 0.3,
+   benchmarks/egoflow_empty_drives.py);
 4. matches floor points between consecutive frames by nearest neighbour (the paper's trivial
    association): a world position, heading and speed per match (*flow detections*;
    ``readout="tracks"`` chains the matches over the clip and fits one velocity per chain,
@@ -88,7 +94,11 @@ much (``0.1 m + 5 %``) farther than the static surface the map puts at its lowes
 VERSION_2_CHECKS = {"check_visibility": False, "check_foot": False}
 """The config keys that make this encoder read clips as version 2 did (a checkpoint written
 before version 3 records no ``encoder_version`` and lacks these keys:
-:meth:`EgoFlowEncoder.unversioned_config` adds them)."""
+:meth:`EgoFlowEncoder.config_of_version` adds them)."""
+
+VERSION_3_KEYS = {"current_foot": False, "shifted_opening": True}
+"""The config keys that make this encoder read clips as version 3 did (with
+:data:`VERSION_2_CHECKS`, as version 2 did); a checkpoint of version 3 or before lacks them."""
 
 HEAD_RANGE_AGREEMENT = 0.35
 """``head_range`` uses the head's range only where it is within this fraction of the foot's
@@ -142,6 +152,20 @@ class EgoFlowConfig:
         surface the map puts at that pixel (:data:`FOOT_TOLERANCE`): a person whose foot is
         there would be hidden by it. Drops what is left on walls and furniture (their shading
         changes with the view; their edges), which back-projects onto floor behind them.
+    current_foot : bool
+        With the one-sided test: take a blob's foot where the walker stands at frame ``f``,
+        not at the nearest of its ghosts. A blob holds the walker and its ghosts; its pixels
+        that differ from frame ``f − gap`` end at the lower of two feet (the walker's at ``f``
+        and at ``f − gap``), those that differ from ``f + gap`` at the lower of the walker's at
+        ``f`` and at ``f + gap``; for a walker whose range changes one way over the gap the
+        higher of the two rows is the foot at ``f``. Without it (version 3) the blob's lowest
+        row: the foot of whichever silhouette is nearest, up to ``gap`` frames of walking
+        nearer than the walker. No effect on the two-sided test or the depth mask.
+    shifted_opening : bool
+        Reproduce versions 1–3's clean-up of the residual mask: OpenCV's morphological
+        opening with a 2 × 2 kernel, which dilates with the kernel unreflected and so moves
+        every blob one pixel down and right (floor points one pixel nearer: 1.5 m at 10 m).
+        Off (version 4): the opening proper, the union of the 2 × 2 squares inside the mask.
     reference_gap : int
         Frames between a frame and the two it is compared with.
     min_blob_px : int
@@ -184,6 +208,8 @@ class EgoFlowConfig:
     residual_test: str = "either"
     check_visibility: bool = True
     check_foot: bool = True
+    current_foot: bool = True
+    shifted_opening: bool = False
     reference_gap: int = 3
     min_blob_px: int = 6
     min_speed: float = 0.25
@@ -212,7 +238,8 @@ class EgoFlowConfig:
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
-        for key in ("head_range", "check_visibility", "check_foot"):
+        for key in ("head_range", "check_visibility", "check_foot", "current_foot",
+                    "shifted_opening"):
             if not isinstance(getattr(self, key), bool):
                 raise ConfigError(f"egoflow config: {key} must be true or false, got "
                                   f"{getattr(self, key)!r}")
@@ -237,7 +264,9 @@ class EgoFlowEncoder(VideoEncoder):
     # 2: the one-sided residual test by default (residual_test="either");
     # 3: the visibility check on the warp and the foot check by default (check_visibility,
     #    check_foot)
-    version = 3
+    # 4: a blob's foot is the walker's at the frame, not its nearest ghost's (current_foot);
+    #    the mask's opening no longer moves it a pixel down and right (shifted_opening)
+    version = 4
     inputs = ("frames", "frame_poses")
 
     def __init__(self, config: EgoFlowConfig | None = None, **overrides: Any):
@@ -276,9 +305,19 @@ class EgoFlowEncoder(VideoEncoder):
         return self.cfg.to_dict()
 
     @classmethod
-    def unversioned_config(cls, config: Mapping[str, Any]) -> dict[str, Any]:
-        # written before version 3, which added the checks on by default: without them
-        return {**VERSION_2_CHECKS, **config}
+    def config_of_version(cls, config: Mapping[str, Any], version: int | None
+                          ) -> dict[str, Any] | None:
+        # each version turned on a new key by default; its predecessors read clips without
+        # it. A checkpoint that recorded no version was written by version 2.
+        version = 2 if version is None else version
+        if not 2 <= version <= cls.version:
+            return None
+        older = {}
+        if version < 3:
+            older.update(VERSION_2_CHECKS)
+        if version < 4:
+            older.update(VERSION_3_KEYS)
+        return {**older, **config}
 
     def _encode_batch(self, clips: np.ndarray) -> np.ndarray:
         raise InvalidArgumentError(
@@ -334,6 +373,15 @@ class EgoFlowEncoder(VideoEncoder):
         where the walker has moved more than its own width in the gap (0.75 s at 8 frames
         over 2 s), since its uniformly coloured body matches itself.
         """
+        return self.masks_of(clip, frame_poses, f, depth)[0]
+
+    def masks_of(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
+                 depth: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+        """:meth:`moving_mask` of frame ``f`` and, for the one-sided residual test, its two
+        halves: ``(H, W)`` bool each, the mask's pixels that differ from frame ``f − gap``
+        and those that differ from ``f + gap`` (warped); None for the other masks. The
+        halves tell a walker from its ghosts (``current_foot``)."""
         import cv2
 
         d = self._static_depth(frame_poses[f])
@@ -341,11 +389,10 @@ class EgoFlowEncoder(VideoEncoder):
             if depth is None:
                 raise InvalidArgumentError("egoflow with mask='depth' needs the clip's depth "
                                            "images")
-            return np.asarray(depth[f], dtype=np.float32) < d - self.cfg.depth_margin_m
+            return np.asarray(depth[f], dtype=np.float32) < d - self.cfg.depth_margin_m, None
         img = clip[f].astype(np.float32)
-        both = self.cfg.residual_test == "both"
-        mask = np.full(d.shape, both, dtype=bool)
         gap = self.cfg.reference_gap
+        halves = []
         for g in (max(0, f - gap), min(len(clip) - 1, f + gap)):
             # the static depth at g tells which of frame f's points frame g saw at all
             dg = self._static_depth(frame_poses[g]) if self.cfg.check_visibility else None
@@ -355,52 +402,112 @@ class EgoFlowEncoder(VideoEncoder):
             pred = cv2.remap(clip[g].astype(np.float32), mx, my, cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
             diff = np.abs(img - pred).max(axis=-1)
-            moved = np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey
-            mask = mask & moved if both else mask | moved
+            halves.append(np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey)
+        both = self.cfg.residual_test == "both"
+        mask = halves[0] & halves[1] if both else halves[0] | halves[1]
         # thin lines along tile and wall edges (the static prediction's aliasing) go away
-        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN,
-                                np.ones((2, 2), np.uint8)).astype(bool)
-        return mask
+        mask = self._opened(mask)
+        if both:
+            return mask, None
+        return mask, (halves[0] & mask, halves[1] & mask)
 
     def foot_points(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
                     depth: np.ndarray | None = None) -> np.ndarray:
         """World ``(x, y)`` [m] of the walkers in frame ``f``: the floor under each blob of
-        self-moving pixels (its lowest pixel, back-projected onto the floor; with
+        self-moving pixels (its foot, :meth:`blob_feet`, back-projected onto the floor; with
         ``check_foot`` only where that floor point is not behind the static surface the map
         puts at the pixel), ``(n, 2)``; ``depth`` the clip's depth images (``mask="depth"``
         only)."""
-        import cv2
-
         from egomod.sim.camera import camera_centre
 
-        mask = self.moving_mask(clip, frame_poses, f, depth)
         static = self._static_depth(frame_poses[f]) if self.cfg.check_foot else None
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
-                                                               connectivity=8)
         centre = camera_centre(frame_poses[f], self.camera)
         tol_m, tol_rel = FOOT_TOLERANCE
+        out = []
+        for row, cols, (top, left, right) in self.blob_feet(
+                *self.masks_of(clip, frame_poses, f, depth)):
+            p = self._floor_point(float(np.median(cols)) + 0.5, float(row) + 1.0,
+                                  frame_poses[f])
+            if p is not None and self.cfg.check_foot:
+                # a foot this far away would be behind the wall or furniture seen there
+                behind = static[row, cols].max() * (1 + tol_rel) + tol_m
+                if math.hypot(p[0] - centre[0], p[1] - centre[1]) > behind:
+                    p = None
+            if p is not None and self.cfg.head_range:
+                p = self._head_ranged(p, 0.5 * (left + right + 1), float(top), frame_poses[f])
+            if p is not None:
+                out.append(p)
+        return np.array(out, dtype=np.float64).reshape(-1, 2)
+
+    def blob_feet(self, mask: np.ndarray,
+                  halves: tuple[np.ndarray, np.ndarray] | None = None
+                  ) -> list[tuple[int, np.ndarray, tuple[int, int, int]]]:
+        """The feet of ``mask``'s blobs (8-connected, at least ``min_blob_px`` pixels):
+        ``(row, columns, (top, left, right))`` per blob whose foot is in view (not on the
+        image's last row): the foot is its lowest row and ``top`` its highest or, given the
+        one-sided test's ``halves`` (:meth:`masks_of`) and ``current_foot``, the walker's at
+        the frame (:meth:`_current_foot`); ``left`` and ``right`` bound the blob [px]."""
+        import cv2
+
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
+                                                               connectivity=8)
         out = []
         for k in range(1, n):
             if stats[k, cv2.CC_STAT_AREA] < self.cfg.min_blob_px:
                 continue
-            bottom = stats[k, cv2.CC_STAT_TOP] + stats[k, cv2.CC_STAT_HEIGHT] - 1
-            if bottom >= clip.shape[1] - 1:
+            top = int(stats[k, cv2.CC_STAT_TOP])
+            bottom = top + int(stats[k, cv2.CC_STAT_HEIGHT]) - 1
+            current = (self._current_foot(labels, k, stats[k], halves)
+                       if halves is not None and self.cfg.current_foot else None)
+            if current is None:
+                current = bottom, np.flatnonzero(labels[bottom] == k), top
+            row, cols, top = current
+            if row >= mask.shape[0] - 1:
                 continue  # cut by the image border: its foot is not in view
-            cols = np.flatnonzero(labels[bottom] == k)
-            p = self._floor_point(float(np.median(cols)) + 0.5, float(bottom) + 1.0,
-                                  frame_poses[f])
-            if p is not None and self.cfg.check_foot:
-                # a foot this far away would be behind the wall or furniture seen there
-                behind = static[bottom, cols].max() * (1 + tol_rel) + tol_m
-                if math.hypot(p[0] - centre[0], p[1] - centre[1]) > behind:
-                    p = None
-            if p is not None and self.cfg.head_range:
-                left, width = stats[k, cv2.CC_STAT_LEFT], stats[k, cv2.CC_STAT_WIDTH]
-                p = self._head_ranged(p, left + 0.5 * width, float(stats[k, cv2.CC_STAT_TOP]),
-                                      frame_poses[f])
-            if p is not None:
-                out.append(p)
-        return np.array(out, dtype=np.float64).reshape(-1, 2)
+            left = int(stats[k, cv2.CC_STAT_LEFT])
+            out.append((row, cols, (top, left, left + int(stats[k, cv2.CC_STAT_WIDTH]) - 1)))
+        return out
+
+    def _opened(self, mask: np.ndarray) -> np.ndarray:
+        """``mask`` ``(H, W)`` bool opened by a 2 × 2 square: the union of the 2 × 2 squares
+        of pixels inside it (``shifted_opening``: as OpenCV's ``MORPH_OPEN``, one pixel down
+        and right of that)."""
+        import cv2
+
+        square = np.ones((2, 2), np.uint8)
+        m = mask.astype(np.uint8)
+        if self.cfg.shifted_opening:
+            return cv2.morphologyEx(m, cv2.MORPH_OPEN, square).astype(bool)
+        # the erosion marks each square by its bottom-right pixel (the default anchor; nothing
+        # outside the image counts), the dilation grows the mark back up and left over it
+        marks = cv2.erode(m, square, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        return cv2.dilate(marks, square, anchor=(0, 0)).astype(bool)
+
+    @staticmethod
+    def _current_foot(labels: np.ndarray, k: int, box: np.ndarray,
+                      halves: tuple[np.ndarray, np.ndarray]
+                      ) -> tuple[int, np.ndarray, int] | None:
+        """``(row, columns, top)`` of blob ``k`` at its frame (``current_foot``): its foot
+        is, of the lowest rows of its pixels in each half of the mask, the higher one (with
+        that half's pixels there); its top, of their highest rows, the lower one (the head
+        of the nearest silhouette is the highest). None where a half has none of its
+        pixels (the blob is one silhouette)."""
+        import cv2
+
+        top, left = box[cv2.CC_STAT_TOP], box[cv2.CC_STAT_LEFT]
+        window = (slice(top, top + box[cv2.CC_STAT_HEIGHT]),
+                  slice(left, left + box[cv2.CC_STAT_WIDTH]))
+        blob = labels[window] == k
+        ends = []
+        for half in halves:
+            inside = half[window] & blob
+            rows = np.flatnonzero(inside.any(axis=1))
+            if len(rows) == 0:
+                return None
+            ends.append((rows[-1], rows[0], inside))
+        row, _, inside = min(ends, key=lambda e: e[0])
+        return (int(top + row), left + np.flatnonzero(inside[row]),
+                int(top + max(e[1] for e in ends)))
 
     def _head_ranged(self, foot: np.ndarray, u: float, v_top: float, pose: np.ndarray
                      ) -> np.ndarray:
