@@ -11,7 +11,10 @@ its two checks (egomod/encoders/egoflow.py), on and off:
   the map puts at its lowest pixel.
 
 Every flow detection here is a false one. Version 2 of the encoder had neither check; version 3
-(the default) has both. Prints the table and appends it to ``benchmarks/RESULTS.md``::
+has both; version 4 (the default) also takes each blob's foot where the walker is at the frame
+(``current_foot``) and no longer moves the mask a pixel down and right (``shifted_opening``).
+Each check is also switched off alone from version 4. Prints the table and appends it to
+``benchmarks/RESULTS.md``::
 
     python benchmarks/egoflow_empty_drives.py --sites office hospital
 """
@@ -28,9 +31,16 @@ from results import append_results, markdown_table
 from egomod.paths import maps_dir
 from egomod.sim.routes import drive, load_routes
 
-CHECKS = ((False, False), (True, False), (False, True), (True, True))
-"""``(check_visibility, check_foot)`` pairs compared; the first is version 2, the last the
-default."""
+VARIANTS = {
+    "version 2 (neither check)": {"check_visibility": False, "check_foot": False,
+                                  "current_foot": False, "shifted_opening": True},
+    "version 3 (both checks)": {"current_foot": False, "shifted_opening": True},
+    "version 4 without check_visibility": {"check_visibility": False},
+    "version 4 without check_foot": {"check_foot": False},
+    "version 4 (the default)": {},
+}
+"""The encoder configs compared (egomod.encoders.egoflow's ``VERSION_2_CHECKS`` and
+``VERSION_3_KEYS`` spelt out)."""
 
 
 def empty_clips(site: str, *, frames: int = 8, clip_s: float = 2.0, stride_s: float = 1.0
@@ -47,22 +57,21 @@ def empty_clips(site: str, *, frames: int = 8, clip_s: float = 2.0, stride_s: fl
 
 
 def count(site: str, clips: np.ndarray) -> list[tuple]:
-    """Rows: per check pair, false flow detections in all, per clip, and clips with any."""
+    """Rows: per variant, false flow detections in all, per clip, and clips with any."""
     from egomod.encoders import make_encoder
 
-    encs = {c: make_encoder("egoflow", site=site, check_visibility=c[0], check_foot=c[1])
-            for c in CHECKS}
-    renderer = encs[CHECKS[0]]._renderer
-    found = {c: [] for c in CHECKS}
+    encs = {v: make_encoder("egoflow", site=site, **keys) for v, keys in VARIANTS.items()}
+    renderer = next(iter(encs.values()))._renderer
+    found = {v: [] for v in VARIANTS}
     for poses in clips:
         clip = np.stack([renderer.render(p) for p in poses])
-        for c, enc in encs.items():
-            found[c].append(len(enc.flow_detections(clip, poses)))
+        for v, enc in encs.items():
+            found[v].append(len(enc.flow_detections(clip, poses)))
     rows = []
-    for c in CHECKS:
-        n = np.array(found[c])
-        rows.append((site, len(clips), "on" if c[0] else "off", "on" if c[1] else "off",
-                     int(n.sum()), f"{n.mean():.2f}", f"{np.mean(n > 0):.0%}"))
+    for v in VARIANTS:
+        n = np.array(found[v])
+        rows.append((site, len(clips), v, int(n.sum()), f"{n.mean():.2f}",
+                     f"{np.mean(n > 0):.0%}"))
     return rows
 
 
@@ -77,8 +86,8 @@ def main() -> int:
         rows += count(site, empty_clips(site))
     body = (f"Clips of 8 frames over 2 s, one per second of driving every route once at "
             f"0.8 m/s, rendered with nobody there; {time.perf_counter() - t0:.0f} s.\n\n"
-            + markdown_table(["site", "clips", "check_visibility", "check_foot",
-                              "false detections", "per clip", "clips with any"], rows))
+            + markdown_table(["site", "clips", "egoflow", "false detections", "per clip",
+                              "clips with any"], rows))
     print(body)
     if not args.no_append:
         append_results("egoflow: false detections on empty drives (egoflow_empty_drives.py)",
