@@ -10,8 +10,9 @@ least-squares velocity per chain, far walkers ranged from their head as well as 
 — on three masks, for the clips of a family dataset:
 
 * ``both``: the two-sided residual test (``residual_test="both"``: version 1's test, here
-  with version 3's visibility and foot checks);
-* ``either``: the one-sided test (the shipped default, with the checks);
+  with the visibility and foot checks of versions 3 and 4);
+* ``either``: the one-sided test (the shipped default: the checks, and each blob's foot the
+  walker's own, version 4);
 * ``oracle``: the renderer's own pixels of the people (:meth:`Renderer.walker_mask`, from the
   crowd simulated again, exactly as the dataset did): a perfect person segmentation, which no
   motion test reaches (an ideal depth camera nearly gives it: the pixels nearer than the
