@@ -658,23 +658,26 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
     # version read clips (the keys it lacked at their old values), a newer one is refused
     assert pred.checkpoint["encoder_version"] == pred.encoder.version == 4
     old = tmp_path / "old.pt"
-    v3 = {**pred.checkpoint, "encoder_version": 3}
-    v3["encoder"] = {k: v for k, v in v3["encoder"].items()
-                     if k not in ("current_foot", "shifted_opening")}
-    torch.save(v3, old)
-    cfg = Predictor.from_checkpoint(old).encoder.config
+
+    def written_by(version, lacking=()):
+        """The checkpoint as an egoflow of ``version`` (None: unrecorded) would have written
+        it, without the config keys it did not have; read back."""
+        ckpt = {k: v for k, v in pred.checkpoint.items() if k != "encoder_version"}
+        if version is not None:
+            ckpt["encoder_version"] = version
+        ckpt["encoder"] = {k: v for k, v in ckpt["encoder"].items() if k not in lacking}
+        torch.save(ckpt, old)
+        return Predictor.from_checkpoint(old).encoder.config
+
+    version_4_keys = ("current_foot", "shifted_opening")
+    cfg = written_by(3, version_4_keys)
     assert cfg["current_foot"] is False and cfg["shifted_opening"] is True
     assert cfg["check_visibility"] is True and cfg["check_foot"] is True
-    torch.save({**pred.checkpoint, "encoder_version": 5}, old)
     with pytest.raises(CheckpointError, match="trained on egoflow version 5 tokens, but this "
                                               "egomod's egoflow is version 4 and cannot"):
-        Predictor.from_checkpoint(old)
+        written_by(5)
     # one written before the version was recorded reads clips as version 2 did
-    legacy = {k: v for k, v in v3.items() if k != "encoder_version"}
-    legacy["encoder"] = {k: v for k, v in v3["encoder"].items()
-                         if k not in ("check_visibility", "check_foot")}
-    torch.save(legacy, old)
-    cfg = Predictor.from_checkpoint(old).encoder.config
+    cfg = written_by(None, version_4_keys + ("check_visibility", "check_foot"))
     assert cfg["check_visibility"] is False and cfg["check_foot"] is False
     assert cfg["current_foot"] is False and cfg["shifted_opening"] is True
     scene = Dataset(data).splits["test"][0]
