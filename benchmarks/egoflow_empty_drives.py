@@ -28,19 +28,18 @@ import time
 import numpy as np
 from results import append_results, markdown_table
 
+from egomod.encoders.egoflow import VERSION_2_CHECKS, VERSION_3_KEYS
 from egomod.paths import maps_dir
 from egomod.sim.routes import drive, load_routes
 
 VARIANTS = {
-    "version 2 (neither check)": {"check_visibility": False, "check_foot": False,
-                                  "current_foot": False, "shifted_opening": True},
-    "version 3 (both checks)": {"current_foot": False, "shifted_opening": True},
+    "version 2 (neither check)": {**VERSION_3_KEYS, **VERSION_2_CHECKS},
+    "version 3 (both checks)": VERSION_3_KEYS,
     "version 4 without check_visibility": {"check_visibility": False},
     "version 4 without check_foot": {"check_foot": False},
     "version 4 (the default)": {},
 }
-"""The encoder configs compared (egomod.encoders.egoflow's ``VERSION_2_CHECKS`` and
-``VERSION_3_KEYS`` spelt out)."""
+"""The encoder configs compared (keys over version 4's defaults)."""
 
 
 def empty_clips(site: str, *, frames: int = 8, clip_s: float = 2.0, stride_s: float = 1.0

@@ -39,6 +39,8 @@ from pathlib import Path
 import numpy as np
 from results import append_results, markdown_table
 
+from egomod.encoders.egoflow import VERSION_2_CHECKS, VERSION_3_KEYS
+
 RANGES_M = (4.0, 7.0)
 """Range bins [m] of the people's blobs: < 4, 4–7, > 7 (as ``probe_encoders.py``'s geometry)."""
 
@@ -46,12 +48,10 @@ FLOW_THRESHOLDS_PX = (1.5, 3.0)
 """Thresholds [px over the 3-frame gap] of the measured-flow masks (0.5 and 1 px per frame)."""
 
 RESIDUAL = {"one-sided (version 4, shipped)": {},
-            "one-sided (version 3)": {"current_foot": False, "shifted_opening": True},
-            "one-sided (version 2)": {"current_foot": False, "shifted_opening": True,
-                                      "check_visibility": False, "check_foot": False},
+            "one-sided (version 3)": VERSION_3_KEYS,
+            "one-sided (version 2)": {**VERSION_3_KEYS, **VERSION_2_CHECKS},
             "two-sided (version 4's checks)": {"residual_test": "both"}}
-"""The encoder's residual tests scored (config keys; egomod.encoders.egoflow's
-``VERSION_3_KEYS`` and ``VERSION_2_CHECKS`` spelt out)."""
+"""The encoder's residual tests scored (config keys over version 4's defaults)."""
 
 MASKS = (*RESIDUAL, *(f"measured flow, {m}, > {t} px" for m in ("DIS", "Farneback")
                       for t in FLOW_THRESHOLDS_PX))
@@ -64,20 +64,6 @@ def _found(feet: list[tuple], person: tuple, *, head: bool) -> bool:
     top, bottom, left, right = person
     return any(abs(row - bottom) <= 1 and ((cols >= left) & (cols <= right)).any()
                and (not head or abs(box[0] - top) <= 1) for row, cols, box in feet)
-
-
-def _boxes(mask: np.ndarray, min_px: int) -> list[tuple]:
-    """``(top, bottom, left, right)`` of each 8-connected blob of at least ``min_px`` pixels."""
-    import cv2
-
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    out = []
-    for k in range(1, n):
-        if stats[k, cv2.CC_STAT_AREA] >= min_px:
-            t, h = stats[k, cv2.CC_STAT_TOP], stats[k, cv2.CC_STAT_HEIGHT]
-            left, w = stats[k, cv2.CC_STAT_LEFT], stats[k, cv2.CC_STAT_WIDTH]
-            out.append((t, t + h - 1, left, left + w - 1))
-    return out
 
 
 def _scene(args) -> dict:
@@ -100,7 +86,7 @@ def _scene(args) -> dict:
     flows = {"DIS": lambda a, b: dis.calc(a, b, None),
              "Farneback": lambda a, b: cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 9, 3,
                                                                      5, 1.1, 0)}
-    gap, min_px = shipped.cfg.reference_gap, shipped.cfg.min_blob_px
+    gap = shipped.cfg.reference_gap
     crowd = dataset_crowd(ds, scene)
     sh = ds.load_shard(scene, ["frames", "frame_poses", "t_end"])
     n, nf = cfg.clip_duration_s, cfg.clip_frames
@@ -112,7 +98,9 @@ def _scene(args) -> dict:
         for f in range(1, nf - 1):  # the inner frames, as the encoder reads them
             ids, xy = positions_at(crowd.data, crowd.record_dt, float(t_frames[f]))
             people = shipped._renderer.walker_mask(poses[f], xy, ids)
-            bodies = [b for b in _boxes(people, min_px) if b[1] < people.shape[0] - 1]
+            # (top, bottom, left, right) of each person's blob with its foot in view
+            bodies = [(top, row, left, right)
+                      for row, _, (top, left, right) in shipped.blob_feet(people)]
             centre = camera_centre(poses[f], shipped.camera)[:2]
             ranges = []
             for b in bodies:
