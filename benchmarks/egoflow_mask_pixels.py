@@ -23,7 +23,14 @@ blob's foot (:meth:`EgoFlowEncoder.blob_feet`: row within one pixel of their low
 column among theirs) — where its floor point is right; *whole bodies*: where that blob also
 starts at the head (top row within one pixel), what ``readout="tracks", head_range=True``
 needs (docs/encoders.md, "Mask or read-out?"). Both by the person's range (their foot's
-floor point): < 4 m, 4–7 m, > 7 m. Prints the table and appends it to ``benchmarks/RESULTS.md``::
+floor point): < 4 m, 4–7 m, > 7 m.
+
+A second table follows the shipped mask's people's blobs to where each is lost, first cause
+first (:data:`LOSSES`): no pixel of theirs is tested at all (nothing in the camera's range
+behind them, or hidden from the other poses), none is above the residual threshold, the
+opening removes every one that is, no blob's foot lies under them, a blob's foot is there but
+more than a row off their own, or their foot is found (the main table's *feet*). Prints both
+tables and appends them to ``benchmarks/RESULTS.md``::
 
     python benchmarks/egoflow_mask_pixels.py --data data/hospital_family
 """
@@ -56,6 +63,10 @@ RESIDUAL = {"one-sided (version 4, shipped)": {},
 MASKS = (*RESIDUAL, *(f"measured flow, {m}, > {t} px" for m in ("DIS", "Farneback")
                       for t in FLOW_THRESHOLDS_PX))
 
+LOSSES = ("untested", "below the threshold", "removed by the opening", "no blob's foot under it",
+          "foot more than a row off", "foot found")
+"""Where the shipped mask loses a person's blob, first cause first (:func:`_loss`)."""
+
 
 def _found(feet: list[tuple], person: tuple, *, head: bool) -> bool:
     """Is one of ``feet`` (:meth:`EgoFlowEncoder.blob_feet`) at ``person``'s foot (row within
@@ -66,9 +77,29 @@ def _found(feet: list[tuple], person: tuple, *, head: bool) -> bool:
                and (not head or abs(box[0] - top) <= 1) for row, cols, box in feet)
 
 
+def _loss(feet: list[tuple], person: tuple, pixels: np.ndarray,
+          residuals: tuple[np.ndarray, np.ndarray], mask: np.ndarray, grey: float) -> int:
+    """Index into :data:`LOSSES` of where the shipped mask loses ``person`` (``(top, bottom,
+    left, right)``, its ``pixels`` an ``(H, W)`` bool): ``residuals`` as
+    :meth:`EgoFlowEncoder.residuals` (NaN untested), ``mask`` and ``feet`` the encoder's."""
+    a, b = residuals[0][pixels], residuals[1][pixels]
+    with np.errstate(invalid="ignore"):
+        above = (a > grey) | (b > grey)
+    if not above.any():
+        return 0 if (np.isnan(a) & np.isnan(b)).mean() > 0.5 else 1
+    if not mask[pixels].any():
+        return 2
+    top, bottom, left, right = person
+    rows = [row for row, cols, _ in feet if ((cols >= left) & (cols <= right)).any()]
+    if not rows:
+        return 3
+    return 5 if min(abs(r - bottom) for r in rows) <= 1 else 4
+
+
 def _scene(args) -> dict:
     """Counts per mask over one scene's sampled clips: ``[tp px, mask px, people px]`` and,
-    per range bin, ``[feet found, whole bodies, people's blobs]``."""
+    per range bin, ``[feet found, whole bodies, people's blobs]``; under ``"losses"``, per
+    range bin, the shipped mask's people's blobs by :data:`LOSSES`."""
     import cv2
 
     from egomod.encoders.egoflow import EgoFlowEncoder
@@ -91,6 +122,7 @@ def _scene(args) -> dict:
     sh = ds.load_shard(scene, ["frames", "frame_poses", "t_end"])
     n, nf = cfg.clip_duration_s, cfg.clip_frames
     counts = {m: np.zeros(3 + 3 * (len(RANGES_M) + 1), dtype=np.int64) for m in MASKS}
+    counts["losses"] = np.zeros((len(RANGES_M) + 1, len(LOSSES)), dtype=np.int64)
     for ci in range(0, len(sh["frames"]), every):
         clip, poses = sh["frames"][ci], sh["frame_poses"][ci]
         t_frames = sh["t_end"][ci] - n + n * (np.arange(nf) + 1) / nf
@@ -99,8 +131,10 @@ def _scene(args) -> dict:
             ids, xy = positions_at(crowd.data, crowd.record_dt, float(t_frames[f]))
             people = shipped._renderer.walker_mask(poses[f], xy, ids)
             # (top, bottom, left, right) of each person's blob with its foot in view
-            bodies = [(top, row, left, right)
-                      for row, _, (top, left, right) in shipped.blob_feet(people)]
+            found = shipped.blob_feet(people)
+            bodies = [(top, row, left, right) for row, _, (top, left, right) in found]
+            _, person_of = cv2.connectedComponents(people.astype(np.uint8), connectivity=8)
+            labels = [person_of[row, cols[0]] for row, cols, _ in found]
             centre = camera_centre(poses[f], shipped.camera)[:2]
             ranges = []
             for b in bodies:
@@ -108,6 +142,11 @@ def _scene(args) -> dict:
                 r = np.inf if p is None else float(np.hypot(*(p - centre)))
                 ranges.append(int(np.searchsorted(RANGES_M, r)))
             masks = {m: enc.masks_of(clip, poses, f) for m, enc in tests.items()}
+            residuals = shipped.residuals(clip, poses, f)
+            shipped_feet = shipped.blob_feet(*masks[MASKS[0]])
+            for b, k, label in zip(bodies, ranges, labels, strict=True):
+                counts["losses"][k, _loss(shipped_feet, b, person_of == label, residuals,
+                                          masks[MASKS[0]][0], shipped.cfg.residual_grey)] += 1
             g = f + gap if f + gap < nf else f - gap
             static = shipped.static_flow(shipped._static_depth(poses[f]), poses[f], poses[g],
                                          depth1=shipped._static_depth(poses[g]))
@@ -142,10 +181,11 @@ def main() -> int:
     scenes = ds.splits["test"][:args.scenes]
     t0 = time.perf_counter()
     total = {m: np.zeros(3 + 3 * (len(RANGES_M) + 1), dtype=np.int64) for m in MASKS}
+    total["losses"] = np.zeros((len(RANGES_M) + 1, len(LOSSES)), dtype=np.int64)
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for i, counts in enumerate(pool.map(_scene, [(str(args.data), s, args.every)
                                                      for s in scenes])):
-            for m in MASKS:
+            for m in total:
                 total[m] += counts[m]
             print(f"  scene {i + 1}/{len(scenes)} done ({time.perf_counter() - t0:.0f} s)",
                   file=sys.stderr)
@@ -167,7 +207,12 @@ def main() -> int:
             + f"; {elapsed:.0f} s.\n\n"
             + markdown_table(["mask", "pixel precision", "pixel recall", "mask px / people px",
                               *(f"feet {b}" for b in bins), *(f"whole bodies {b}" for b in bins)],
-                             rows))
+                             rows)
+            + "\n\nWhere the shipped mask loses the people's blobs (share of each range's "
+            "blobs, first cause first):\n\n"
+            + markdown_table(["range", "blobs", *LOSSES],
+                             [(b, int(c.sum()), *(f"{x / max(c.sum(), 1):.3f}" for x in c))
+                              for b, c in zip(bins, total["losses"], strict=True)]))
     print(body)
     if not args.no_append:
         append_results("egoflow: masks against the people's pixels (egoflow_mask_pixels.py)",

@@ -229,6 +229,39 @@ def test_egoflow_mask_opening_keeps_the_two_by_two_squares_in_place():
     assert np.array_equal(shifted._opened(block), np.roll(block, (1, 1), axis=(0, 1)))
 
 
+
+def test_egoflow_residuals_of_a_still_robot_are_zero_on_the_static_world_and_nan_out_of_range():
+    """A still robot looks north along the hospital's central corridor; a walker crosses it
+    3 m ahead. The static world's prediction of frame f is then frame f - 3 and f + 3 as they
+    are: the residuals are 0 on every static pixel that has a prediction, above the residual
+    threshold on the walker, and NaN (untested) where nothing is in the camera's range behind
+    a pixel and nowhere else inside the frame (its outermost pixels, whose interpolated
+    prediction reaches past the edge, may be untested too)."""
+    from egomod.maps import Site
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    enc = make_encoder("egoflow", site="hospital")
+    seg, groups, solids = walls_and_solids(Site.load("hospital").geometry)
+    renderer = Renderer(seg, groups, enc.camera, solids=solids)
+    poses = still_poses(13.0, 10.0, math.pi / 2)
+    walker = np.stack([12.0 + 1.2 * 0.25 * np.arange(8), np.full(8, 13.0)], axis=1)
+    clip = np.stack([renderer.render(p, w[None], np.array([3]))
+                     for p, w in zip(poses, walker, strict=True)])
+    f = 3
+    before, after = enc.residuals(clip, poses, f)
+    out_of_range = ~np.isfinite(renderer.depth(poses[f]))
+    assert out_of_range.sum() > 100  # the corridor runs on beyond the camera's 12 m
+    for res, g in ((before, f - 3), (after, f + 3)):
+        assert res.shape == clip.shape[1:3] and res.dtype == np.float32
+        assert np.isnan(res[out_of_range]).all()
+        inner = (slice(1, -1), slice(1, -1))
+        assert np.array_equal(np.isnan(res[inner]), out_of_range[inner])
+        people = (renderer.walker_mask(poses[f], walker[f][None], np.array([3]))
+                  | renderer.walker_mask(poses[g], walker[g][None], np.array([3])))
+        static = ~people & ~np.isnan(res)
+        assert static.sum() > 0.9 * res.size
+        assert np.abs(res[static]).max() < 1e-3
+        assert np.nanmax(res[people]) > enc.cfg.residual_grey
 @pytest.mark.parametrize("test", ["either", "both"])
 def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns(test):
     from egomod.maps import Site

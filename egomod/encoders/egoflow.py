@@ -382,17 +382,36 @@ class EgoFlowEncoder(VideoEncoder):
         halves: ``(H, W)`` bool each, the mask's pixels that differ from frame ``f − gap``
         and those that differ from ``f + gap`` (warped); None for the other masks. The
         halves tell a walker from its ghosts (``current_foot``)."""
-        import cv2
-
-        d = self._static_depth(frame_poses[f])
         if self.cfg.mask == "depth":
+            d = self._static_depth(frame_poses[f])
             if depth is None:
                 raise InvalidArgumentError("egoflow with mask='depth' needs the clip's depth "
                                            "images")
             return np.asarray(depth[f], dtype=np.float32) < d - self.cfg.depth_margin_m, None
+        halves = [np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey
+                  for diff in self.residuals(clip, frame_poses, f)]
+        both = self.cfg.residual_test == "both"
+        mask = halves[0] & halves[1] if both else halves[0] | halves[1]
+        # thin lines along tile and wall edges (the static prediction's aliasing) go away
+        mask = self._opened(mask)
+        if both:
+            return mask, None
+        return mask, (halves[0] & mask, halves[1] & mask)
+
+    def residuals(self, clip: np.ndarray, frame_poses: np.ndarray, f: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """How much frame ``f`` differs from frames ``f − gap`` and ``f + gap`` (clamped to
+        the clip) warped into it by the static world's flow (:meth:`static_flow`): two
+        ``(H, W)`` float32 arrays, the largest absolute difference over the colour channels
+        [0..255] at each pixel; NaN where there is no prediction (the point leaves the other
+        frame's view or, with ``check_visibility``, is hidden from its pose). The residual
+        test (:meth:`masks_of`) marks the pixels above ``residual_grey``."""
+        import cv2
+
+        d = self._static_depth(frame_poses[f])
         img = clip[f].astype(np.float32)
         gap = self.cfg.reference_gap
-        halves = []
+        out = []
         for g in (max(0, f - gap), min(len(clip) - 1, f + gap)):
             # the static depth at g tells which of frame f's points frame g saw at all
             dg = self._static_depth(frame_poses[g]) if self.cfg.check_visibility else None
@@ -401,15 +420,8 @@ class EgoFlowEncoder(VideoEncoder):
             my = (self._uv[..., 1] + st[..., 1] - 0.5).astype(np.float32)
             pred = cv2.remap(clip[g].astype(np.float32), mx, my, cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-            diff = np.abs(img - pred).max(axis=-1)
-            halves.append(np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey)
-        both = self.cfg.residual_test == "both"
-        mask = halves[0] & halves[1] if both else halves[0] | halves[1]
-        # thin lines along tile and wall edges (the static prediction's aliasing) go away
-        mask = self._opened(mask)
-        if both:
-            return mask, None
-        return mask, (halves[0] & mask, halves[1] & mask)
+            out.append(np.abs(img - pred).max(axis=-1))
+        return out[0], out[1]
 
     def foot_points(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
                     depth: np.ndarray | None = None) -> np.ndarray:
