@@ -81,7 +81,11 @@ def _loss(feet: list[tuple], person: tuple, pixels: np.ndarray,
           residuals: tuple[np.ndarray, np.ndarray], mask: np.ndarray, grey: float) -> int:
     """Index into :data:`LOSSES` of where the shipped mask loses ``person`` (``(top, bottom,
     left, right)``, its ``pixels`` an ``(H, W)`` bool): ``residuals`` as
-    :meth:`EgoFlowEncoder.residuals` (NaN untested), ``mask`` and ``feet`` the encoder's."""
+    :meth:`EgoFlowEncoder.residuals` (NaN untested), ``mask`` and ``feet`` the encoder's.
+    Found as :func:`_found` (a blob beside the person may put its foot at theirs), so the
+    last column equals the main table's *feet*."""
+    if _found(feet, person, head=False):
+        return 5
     a, b = residuals[0][pixels], residuals[1][pixels]
     with np.errstate(invalid="ignore"):
         above = (a > grey) | (b > grey)
@@ -89,11 +93,9 @@ def _loss(feet: list[tuple], person: tuple, pixels: np.ndarray,
         return 0 if (np.isnan(a) & np.isnan(b)).mean() > 0.5 else 1
     if not mask[pixels].any():
         return 2
-    top, bottom, left, right = person
+    _, _, left, right = person
     rows = [row for row, cols, _ in feet if ((cols >= left) & (cols <= right)).any()]
-    if not rows:
-        return 3
-    return 5 if min(abs(r - bottom) for r in rows) <= 1 else 4
+    return 4 if rows else 3
 
 
 def _scene(args) -> dict:
