@@ -12,7 +12,10 @@ planned on
   by the clip-blind **Mean-MoD** of the training scenes, and by **scene retrieval**
   (:class:`egomod.baselines.SceneRetrieval`: the training scenes' MoDs weighted by a Bayesian
   posterior from the clip's person detections — a clip reader without a network) for
-  comparison.
+  comparison, and
+* the clip's **own future** (its future histograms, the very target the network is trained
+  to predict from it): an oracle of the training objective, what a network perfect at that
+  objective would plan on.
 
 With ``--fuse K`` the prediction for a clip averages the network's maps over that clip and the
 ``K − 1`` before it in time (flow and entropy averaged, directions flow-weighted): a robot that
@@ -140,6 +143,7 @@ def evaluate_set(ds, scenes, predictor, mean_mod, horizon_s, truth, *, min_peopl
         clips = np.flatnonzero((truth[s][:, 3] >= min_people) & (rank >= fuse - 1))
         by_model = [0] * len(errands)
         by_retrieval = [0] * len(errands)
+        by_future = [0] * len(errands)
         off = sh["ego_offsets"]
         maps: dict[int, dict] = {}  # the network's maps of each clip, once: windows overlap
         for k in clips:
@@ -154,6 +158,9 @@ def evaluate_set(ds, scenes, predictor, mean_mod, horizon_s, truth, *, min_peopl
                     fuse_maps([maps[j] for j in window]), grid=predictor.grid,
                     normalisation=predictor.checkpoint["normalisation"], bins=predictor.bins)
             _count_agreement(routes(site, mod, errands, gates), gt, by_model)
+            future = sum(sh[key][j].astype(np.float64) for j in window)
+            _count_agreement(routes(site, MapOfDynamics.from_histograms(future, grid=ds.grid()),
+                                    errands, gates), gt, by_future)
             if retrieval is not None:
                 ego = np.concatenate([sh["ego"][off[j]:off[j + 1]] for j in window])
                 _count_agreement(routes(site, retrieval.predict_mod(ego), errands, gates), gt,
@@ -162,9 +169,9 @@ def evaluate_set(ds, scenes, predictor, mean_mod, horizon_s, truth, *, min_peopl
         rows.append({"scene": s, "gt_routes": gt, "clips": int(len(clips)),
                      "pairs": int(len(clips)) * len(errands),
                      "egomod_agree": sum(by_model), "mean_agree": sum(by_mean),
-                     "retrieval_agree": sum(by_retrieval),
+                     "retrieval_agree": sum(by_retrieval), "future_agree": sum(by_future),
                      "egomod_by_errand": by_model, "mean_by_errand": by_mean,
-                     "retrieval_by_errand": by_retrieval})
+                     "retrieval_by_errand": by_retrieval, "future_by_errand": by_future})
     return rows
 
 
@@ -219,12 +226,13 @@ def main() -> int:
     ego = sum(r["egomod_agree"] for r in rows) / max(pairs, 1)
     mean = sum(r["mean_agree"] for r in rows) / max(pairs, 1)
     retr = sum(r["retrieval_agree"] for r in rows) / max(pairs, 1)
+    fut = sum(r["future_agree"] for r in rows) / max(pairs, 1)
     half = len(rows) // 2
     flips = sum(1 for a, b in zip(rows[:half], rows[half:], strict=True)
                 if a["gt_routes"] != b["gt_routes"])
     # the sense-dependent (clip, errand) pairs: the errand's ground-truth route differs
     # between the scene and its twin, so no clip-blind MoD can be right on both
-    dep = {"pairs": 0, "egomod": 0, "mean": 0, "retrieval": 0}
+    dep = {"pairs": 0, "egomod": 0, "mean": 0, "retrieval": 0, "future": 0}
     for a, b in zip(rows[:half], rows[half:], strict=True):
         for e in range(len(spec["errands"])):
             if a["gt_routes"][e] != b["gt_routes"][e]:
@@ -233,9 +241,11 @@ def main() -> int:
                     dep["egomod"] += r["egomod_by_errand"][e]
                     dep["mean"] += r["mean_by_errand"][e]
                     dep["retrieval"] += r["retrieval_by_errand"][e]
+                    dep["future"] += r["future_by_errand"][e]
     d_ego = dep["egomod"] / max(dep["pairs"], 1)
     d_mean = dep["mean"] / max(dep["pairs"], 1)
     d_retr = dep["retrieval"] / max(dep["pairs"], 1)
+    d_fut = dep["future"] / max(dep["pairs"], 1)
     fused = ("" if args.fuse == 1 else f" Predictions fused over {args.fuse} consecutive clips "
              f"({args.fuse * ds.config.clip_stride_s:g} s of the scene).")
     body = (f"Dataset `{args.data}`, checkpoint `{args.checkpoint}` ({args.horizon:g} s): "
@@ -251,7 +261,11 @@ def main() -> int:
                                f"{d_ego:.1%}"),
                               ("Mean-MoD (clip-blind)", f"{mean:.1%}", f"{d_mean:.1%}"),
                               (f"scene retrieval over the {len(ds.splits['train'])} training "
-                               f"scenes (no network)", f"{retr:.1%}", f"{d_retr:.1%}")])
+                               f"scenes (no network)", f"{retr:.1%}", f"{d_retr:.1%}"),
+                              (f"the clip's own {args.horizon:g} s future (the training "
+                               "target: an oracle)" if args.fuse == 1 else
+                               f"the {args.fuse} clips' own futures, summed (an oracle)",
+                               f"{fut:.1%}", f"{d_fut:.1%}")])
             + "\n\nSense-dependent: the errand's ground-truth route differs between the scene "
             "and its reversed twin (a clip-blind MoD is right on at most half of those). "
             f"Target ≥ 80 % (all pairs). {time.perf_counter() - t0:.0f} s.")
