@@ -403,9 +403,12 @@ class EgoFlowEncoder(VideoEncoder):
         """How much frame ``f`` differs from frames ``f − gap`` and ``f + gap`` (clamped to
         the clip) warped into it by the static world's flow (:meth:`static_flow`): two
         ``(H, W)`` float32 arrays, the largest absolute difference over the colour channels
-        [0..255] at each pixel; NaN where there is no prediction (the point leaves the other
-        frame's view or, with ``check_visibility``, is hidden from its pose). The residual
-        test (:meth:`masks_of`) marks the pixels above ``residual_grey``."""
+        [0..255] at each pixel; NaN where there is no prediction: nothing in the camera's
+        range at the pixel (no static depth, so no static flow; a person standing in front
+        of a corridor that runs on beyond range is never tested), the point leaves the other
+        frame's view (the image's outermost pixels, whose interpolation reaches past the
+        edge, included) or, with ``check_visibility``, is hidden from the other pose. The
+        residual test (:meth:`masks_of`) marks the pixels above ``residual_grey``."""
         import cv2
 
         d = self._static_depth(frame_poses[f])
