@@ -26,8 +26,9 @@ needs (docs/encoders.md, "Mask or read-out?"). Both by the person's range (their
 floor point): < 4 m, 4–7 m, > 7 m.
 
 A second table follows the shipped mask's people's blobs to where each is lost, first cause
-first (:data:`LOSSES`): no pixel of theirs is tested at all (nothing in the camera's range
-behind them, or hidden from the other poses), none is above the residual threshold, the
+first (:data:`LOSSES`): none of their pixels is above the residual threshold and most are
+untested (nothing in the camera's range behind them, or hidden from the other poses), none
+is above it but most are tested, the
 opening removes every one that is, no blob's foot lies under them, a blob's foot is there but
 more than a row off their own, or their foot is found (the main table's *feet*). Prints both
 tables and appends them to ``benchmarks/RESULTS.md``::
@@ -144,11 +145,6 @@ def _scene(args) -> dict:
                 r = np.inf if p is None else float(np.hypot(*(p - centre)))
                 ranges.append(int(np.searchsorted(RANGES_M, r)))
             masks = {m: enc.masks_of(clip, poses, f) for m, enc in tests.items()}
-            residuals = shipped.residuals(clip, poses, f)
-            shipped_feet = shipped.blob_feet(*masks[MASKS[0]])
-            for b, k, label in zip(bodies, ranges, labels, strict=True):
-                counts["losses"][k, _loss(shipped_feet, b, person_of == label, residuals,
-                                          masks[MASKS[0]][0], shipped.cfg.residual_grey)] += 1
             g = f + gap if f + gap < nf else f - gap
             static = shipped.static_flow(shipped._static_depth(poses[f]), poses[f], poses[g],
                                          depth1=shipped._static_depth(poses[g]))
@@ -165,6 +161,11 @@ def _scene(args) -> dict:
                 for b, k in zip(bodies, ranges, strict=True):
                     counts[m][3 + 3 * k:6 + 3 * k] += (_found(feet, b, head=False),
                                                        _found(feet, b, head=True), 1)
+                if m == MASKS[0]:
+                    residuals = shipped.residuals(clip, poses, f)
+                    for b, k, label in zip(bodies, ranges, labels, strict=True):
+                        counts["losses"][k, _loss(feet, b, person_of == label, residuals, mask,
+                                                  shipped.cfg.residual_grey)] += 1
     return counts
 
 
