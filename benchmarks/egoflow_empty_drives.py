@@ -11,10 +11,8 @@ its two checks (egomod/encoders/egoflow.py), on and off:
   the map puts at its lowest pixel.
 
 Every flow detection here is a false one. Version 2 of the encoder had neither check; version 3
-has both; version 4 also takes each blob's foot where the walker is at the frame
-(``current_foot``) and no longer moves the mask a pixel down and right (``shifted_opening``);
-version 5 (the default) tests the pixels with nothing in range, searches far blobs' feet
-further down and chains far floor points (``far_field``, ``far_foot_grey``, ``far_chains``).
+has both; version 4 (the default) also takes each blob's foot where the walker is at the frame
+(``current_foot``) and no longer moves the mask a pixel down and right (``shifted_opening``).
 Each check is also switched off alone from version 4. Prints the table and appends it to
 ``benchmarks/RESULTS.md``::
 
@@ -30,19 +28,18 @@ import time
 import numpy as np
 from results import append_results, markdown_table
 
-from egomod.encoders.egoflow import VERSION_2_CHECKS, VERSION_3_KEYS, VERSION_4_KEYS
+from egomod.encoders.egoflow import VERSION_2_CHECKS, VERSION_3_KEYS
 from egomod.paths import maps_dir
 from egomod.sim.routes import drive, load_routes
 
 VARIANTS = {
-    "version 2 (neither check)": {**VERSION_4_KEYS, **VERSION_3_KEYS, **VERSION_2_CHECKS},
-    "version 3 (both checks)": {**VERSION_4_KEYS, **VERSION_3_KEYS},
-    "version 4 without check_visibility": {**VERSION_4_KEYS, "check_visibility": False},
-    "version 4 without check_foot": {**VERSION_4_KEYS, "check_foot": False},
-    "version 4": VERSION_4_KEYS,
-    "version 5 (the default)": {},
+    "version 2 (neither check)": {**VERSION_3_KEYS, **VERSION_2_CHECKS},
+    "version 3 (both checks)": VERSION_3_KEYS,
+    "version 4 without check_visibility": {"check_visibility": False},
+    "version 4 without check_foot": {"check_foot": False},
+    "version 4 (the default)": {},
 }
-"""The encoder configs compared (keys over version 5's defaults)."""
+"""The encoder configs compared (keys over version 4's defaults)."""
 
 
 def empty_clips(site: str, *, frames: int = 8, clip_s: float = 2.0, stride_s: float = 1.0

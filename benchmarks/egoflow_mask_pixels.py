@@ -9,8 +9,8 @@ renderer's own pixels of the people (:meth:`Renderer.walker_mask`, from the crow
 again, exactly as the dataset did), on the inner frames of test-scene clips of a family
 dataset:
 
-* the residual tests of the encoder: the one-sided test as version 5 (the shipped default),
-  4, 3 and 2 read it, and the two-sided test with version 4's checks;
+* the residual tests of the encoder: the one-sided test as version 4 (the shipped default),
+  3 and 2 read it, and the two-sided test with version 4's checks;
 * *measured flow*: dense optical flow from frame ``f`` to ``f + 3`` (``f − 3`` where that is
   past the clip's end), OpenCV's DIS and Farneback (the parameters of ``flowstats``), minus the
   static world's flow between the two poses (:meth:`EgoFlowEncoder.static_flow`, with the
@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 from results import append_results, markdown_table
 
-from egomod.encoders.egoflow import VERSION_2_CHECKS, VERSION_3_KEYS, VERSION_4_KEYS
+from egomod.encoders.egoflow import VERSION_2_CHECKS, VERSION_3_KEYS
 
 RANGES_M = (4.0, 7.0)
 """Range bins [m] of the people's blobs: < 4, 4–7, > 7 (as ``probe_encoders.py``'s geometry)."""
@@ -55,14 +55,11 @@ RANGES_M = (4.0, 7.0)
 FLOW_THRESHOLDS_PX = (1.5, 3.0)
 """Thresholds [px over the 3-frame gap] of the measured-flow masks (0.5 and 1 px per frame)."""
 
-RESIDUAL = {"one-sided (version 5, shipped)": {},
-            "one-sided (version 4)": VERSION_4_KEYS,
-            "one-sided (version 3)": {**VERSION_4_KEYS, **VERSION_3_KEYS},
-            "one-sided (version 2)": {**VERSION_4_KEYS, **VERSION_3_KEYS, **VERSION_2_CHECKS},
-            "two-sided (version 4's checks)": {**VERSION_4_KEYS, "residual_test": "both"}}
-"""The encoder's residual tests scored (config keys over version 5's defaults). Version 5's
-mask differs from version 4's by ``far_field`` only; its foot search and far chains act after
-the mask (:meth:`EgoFlowEncoder.foot_points`), on which this benchmark's feet do not draw."""
+RESIDUAL = {"one-sided (version 4, shipped)": {},
+            "one-sided (version 3)": VERSION_3_KEYS,
+            "one-sided (version 2)": {**VERSION_3_KEYS, **VERSION_2_CHECKS},
+            "two-sided (version 4's checks)": {"residual_test": "both"}}
+"""The encoder's residual tests scored (config keys over version 4's defaults)."""
 
 MASKS = (*RESIDUAL, *(f"measured flow, {m}, > {t} px" for m in ("DIS", "Farneback")
                       for t in FLOW_THRESHOLDS_PX))

@@ -289,8 +289,9 @@ def test_egoflow_finds_a_far_walker_seen_against_the_corridor_beyond_range(headi
     pixels around it (no static depth) and so detects nothing; version 5 tests them as
     points at infinity, searches the torso blob's foot further down (its faded legs are
     within a few grey levels of the background: measured 2-9 on the legs, 20-26 at the foot)
-    and chains the far floor points: detections that go the walker's way (measured: 10 and
-    15, all within 90 degrees of its heading, their resultant 4 and 18 degrees off)."""
+    and chains the far floor points: detections that go the walker's way (measured: 20 and
+    23, 95 and 91 % within 90 degrees of its heading, their resultant 15 and 2 degrees
+    off)."""
     from egomod.encoders.egoflow import VERSION_4_KEYS
 
     v5 = make_encoder("egoflow", site="hospital")

@@ -21,10 +21,7 @@ in its images. This encoder
    north–south direction better from the one-sided test's tokens, 0.656 against 0.594:
    docs/encoders.md). A pixel is compared with a warped frame only where the static point
    it sees is visible from that frame's pose (``check_visibility``): one the robot's motion
-   uncovers, beside furniture or a wall corner, has nothing to be predicted from. A pixel
-   with nothing in the camera's range behind it (a corridor that runs on) is a point at
-   infinity, moved by the robot's rotation alone (``far_field``, version 5; before, such
-   pixels were never tested, and a far walker seen against them was lost);
+   uncovers, beside furniture or a wall corner, has nothing to be predicted from;
 3. back-projects the foot of every blob of such pixels onto the floor plane: a walker's
    floor point in the world frame, per inner frame. A blob holds the walker and its ghosts;
    its foot is the walker's at frame ``f`` (``current_foot``, version 4): of the lowest
@@ -36,17 +33,12 @@ in its images. This encoder
    pixel is no walker's foot and is dropped (``check_foot``: what is left on walls, whose
    shading changes with the view). Version 3 added both checks (version 2 had neither: on
    drives through the empty office, 2.4 false detections per clip against 0.3,
-   benchmarks/egoflow_empty_drives.py). A far blob (floor point beyond ``far_range_m``, or
-   none) is often a walker's torso, its faded legs under the threshold: its foot is searched
-   further down at a lower one (``far_foot_grey``, version 5);
+   benchmarks/egoflow_empty_drives.py);
 4. matches floor points between consecutive frames by nearest neighbour (the paper's trivial
    association): a world position, heading and speed per match (*flow detections*;
    ``readout="tracks"`` chains the matches over the clip and fits one velocity per chain,
    ``head_range`` ranges a walker from its head as well as its foot: better on a clean mask
-   only, docs/encoders.md). Far floor points, whose range is good to a pixel row only
-   (1.6 m at 10 m), are chained over the clip instead, with a gate that allows that along
-   the line of sight, and each chain's velocity fitted with each point weighted by it
-   (``far_chains``, version 5);
+   only, docs/encoders.md);
 5. pools them onto the world token grid of :mod:`egomod.encoders.world`.
 
 No simulator internals: the input is the frames, the robot's poses and the site map. What it
@@ -224,20 +216,17 @@ class EgoFlowConfig:
     far_foot_grey : float
         For a blob whose floor point is beyond ``far_range_m`` (or misses the floor within
         range), search its foot further down, within its columns and at most twice its
-        height: in each of the one-sided test's two residuals the lowest row below it that
-        still differs from the warped neighbour by more than this [0..255], the higher of
-        the two (the lower is a ghost's), kept where its floor point is beyond
-        ``far_range_m`` too (a far walker's legs are faded towards the background: its blob
-        is often the torso alone; :meth:`EgoFlowEncoder._foot_below`). 0: no search
-        (version 4).
+        height: the lowest row below it that still differs from a warped neighbour by more
+        than this [0..255], kept where its floor point is beyond ``far_range_m`` too (a far
+        walker's legs are faded towards the background: its blob is often the torso alone;
+        :meth:`EgoFlowEncoder._foot_below`). 0: no search (version 4).
     far_chains : bool
-        With ``readout="pairs"``: the floor points beyond ``far_range_m`` are chained over
-        the clip's inner frames instead of paired, with a gate that allows a pixel row's
-        range along the line of sight (1.6 m at 10 m), and each chain of at least
-        ``far_min_points`` points is fitted one velocity, each point's range weighted by its
-        row's (:meth:`EgoFlowEncoder.far_chain_detections`); its points become detections
-        with it. Off (version 4): far walkers get the 0.25 s pairs, whose velocities their
-        range error swamps.
+        Chain the floor points beyond ``far_range_m`` over the clip's inner frames with a
+        gate that allows a pixel row's range along the line of sight (1.6 m at 10 m) and
+        fit each chain of at least ``far_min_points`` points one velocity, weighting each
+        point's range by its row's (:meth:`EgoFlowEncoder.far_chain_detections`); its points
+        are added to the detections with that velocity. Off (version 4): far walkers get the
+        0.25 s pairs only, whose velocities their range error swamps.
     far_range_m : float
         Where ``far_foot_grey`` and ``far_chains`` start [m], horizontal from the camera.
     far_min_points : int
@@ -447,14 +436,13 @@ class EgoFlowEncoder(VideoEncoder):
         return mask, halves
 
     def evidence_of(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
-                    depth: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None,
-                               tuple[np.ndarray, ...] | None]:
-        """:meth:`masks_of` and, for the residual test, frame ``f``'s residuals as the test
-        reads them (0 where untested): for the one-sided test its two residuals
-        (:meth:`residuals`), for ``residual_test="both"`` their smaller one, each ``(H, W)``
-        float32; None for the depth mask. What the far foot search (``far_foot_grey``)
-        reads, computed once. A subclass that supplies its own masks overrides this."""
+                  depth: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None,
+                             np.ndarray | None]:
+        """:meth:`masks_of` and, for the residual test, frame ``f``'s residual as the test
+        reads it: the larger of its two residuals at each pixel (the smaller for
+        ``residual_test="both"``), ``(H, W)`` float32, 0 where untested; None for the depth
+        mask. What the far foot search (``far_foot_grey``) reads, computed once."""
         if self.cfg.mask == "depth":
             d = self._static_depth(frame_poses[f])
             if depth is None:
@@ -469,8 +457,8 @@ class EgoFlowEncoder(VideoEncoder):
         # thin lines along tile and wall edges (the static prediction's aliasing) go away
         mask = self._opened(mask)
         if both:
-            return mask, None, (np.minimum(diffs[0], diffs[1]),)
-        return mask, (halves[0] & mask, halves[1] & mask), (diffs[0], diffs[1])
+            return mask, None, np.minimum(diffs[0], diffs[1])
+        return mask, (halves[0] & mask, halves[1] & mask), np.maximum(diffs[0], diffs[1])
 
     def residuals(self, clip: np.ndarray, frame_poses: np.ndarray, f: int
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -517,15 +505,15 @@ class EgoFlowEncoder(VideoEncoder):
         static = self._static_depth(frame_poses[f]) if self.cfg.check_foot else None
         centre = camera_centre(frame_poses[f], self.camera)
         tol_m, tol_rel = FOOT_TOLERANCE
-        mask, halves, residuals = self.evidence_of(clip, frame_poses, f, depth)
-        search = self.cfg.far_foot_grey > 0 and residuals is not None
+        mask, halves, residual = self.evidence_of(clip, frame_poses, f, depth)
+        search = self.cfg.far_foot_grey > 0 and residual is not None
         out = []
         for row, cols, (top, left, right) in self.blob_feet(mask, halves):
             p = self._floor_point(float(np.median(cols)) + 0.5, float(row) + 1.0,
                                   frame_poses[f])
             if search and (p is None or math.hypot(p[0] - centre[0], p[1] - centre[1])
                            > self.cfg.far_range_m):
-                below = self._foot_below(residuals, row, top, left, right)
+                below = self._foot_below(residual, row, top, left, right)
                 q = None if below is None else self._floor_point(
                     float(np.median(below[1])) + 0.5, float(below[0]) + 1.0, frame_poses[f])
                 # a far walker's foot: one found nearer belongs to something else (what a
@@ -544,29 +532,23 @@ class EgoFlowEncoder(VideoEncoder):
                 out.append(p)
         return np.array(out, dtype=np.float64).reshape(-1, 2)
 
-    def _foot_below(self, residuals: tuple[np.ndarray, ...], row: int, top: int, left: int,
-                    right: int) -> tuple[int, np.ndarray] | None:
+    def _foot_below(self, residual: np.ndarray, row: int, top: int, left: int, right: int
+                    ) -> tuple[int, np.ndarray] | None:
         """``far_foot_grey``: the foot of a far blob (foot ``row``, top ``top``, columns
-        ``left``…``right``) searched further down in its frame's ``residuals``
-        (:meth:`evidence_of`). In each, the lowest row below the blob, at most twice its
-        height down (a torso's blob may lack the head too) and never the image's last row,
-        in which some of its columns differ by more than ``far_foot_grey``; of those, the
-        higher (as ``current_foot``: the lower of the two is a ghost's foot, up to 0.75 s of
-        walking nearer). ``(row, columns)``, or None where none has such a row.
-
+        ``left``…``right``) searched further down in ``residual`` (:meth:`evidence_of`): the
+        lowest row below it, at most twice the blob's height down (a torso's blob may lack
+        the head too) and never the image's last row, in which some of its columns differ
+        by more than ``far_foot_grey``; ``(row, columns)``, or None where there is none.
         A far walker's blob is often its torso alone: its legs, faded towards the background
         colour, may differ from what is behind them by a few grey levels only, but where the
         foot meets the floor it differs by 20 or more (a rendered walker 10 m ahead: legs
         2–9, foot row 20–26, torso 40–65). The rows between are not required to differ."""
-        last = min(residuals[0].shape[0] - 2, row + 2 * (row - top + 1))
-        ends = []
-        for residual in residuals:
-            for r in range(last, row, -1):
-                hit = np.flatnonzero(residual[r, left:right + 1] > self.cfg.far_foot_grey)
-                if len(hit):
-                    ends.append((r, left + hit))
-                    break
-        return min(ends, key=lambda e: e[0]) if ends else None
+        last = min(residual.shape[0] - 2, row + 2 * (row - top + 1))
+        for r in range(last, row, -1):
+            hit = np.flatnonzero(residual[r, left:right + 1] > self.cfg.far_foot_grey)
+            if len(hit):
+                return r, left + hit
+        return None
 
     def blob_feet(self, mask: np.ndarray,
                   halves: tuple[np.ndarray, np.ndarray] | None = None
@@ -666,10 +648,8 @@ class EgoFlowEncoder(VideoEncoder):
         consecutive frames by nearest neighbour (one-to-one, gate ``max_speed`` × the frame
         interval: the paper's trivial association), give one detection per match at the
         later point: heading α [rad] and speed [m/s] of the displacement
-        (``readout="pairs"``; with ``far_chains`` the points beyond ``far_range_m`` are
-        chained instead, :meth:`far_chain_detections`); with ``readout="tracks"`` the
-        matches are chained over the clip and each chain's points share its least-squares
-        velocity.
+        (``readout="pairs"``); with ``readout="tracks"`` the matches are chained over the
+        clip and each chain's points share its least-squares velocity.
         """
         from egomod.sim.detections import associate_nearest
 
@@ -678,15 +658,6 @@ class EgoFlowEncoder(VideoEncoder):
         feet = [self.foot_points(clip, frame_poses, f, depth) for f in inner]
         if self.cfg.readout == "tracks":
             return self._track_detections(feet, dt)
-        chained = np.zeros((0, 4))
-        if self.cfg.far_chains:
-            from egomod.sim.camera import camera_centre
-
-            centres = np.array([camera_centre(frame_poses[f], self.camera) for f in inner])
-            chained = self.far_chain_detections(feet, centres, dt)
-            # the far points are chained instead: their 0.25 s pairs are range noise
-            feet = [p[np.hypot(p[:, 0] - c[0], p[:, 1] - c[1]) <= self.cfg.far_range_m]
-                    for p, c in zip(feet, centres, strict=True)]
         rows = []
         for a, b in zip(feet, feet[1:], strict=False):
             ia, ib = associate_nearest(a, b, max_distance=self.cfg.max_speed * dt)
@@ -695,7 +666,13 @@ class EgoFlowEncoder(VideoEncoder):
                 speed = float(np.hypot(v[0], v[1]))
                 if self.cfg.min_speed <= speed <= self.cfg.max_speed:
                     rows.append((b[j, 0], b[j, 1], math.atan2(v[1], v[0]), speed))
-        return np.concatenate([np.array(rows, dtype=np.float64).reshape(-1, 4), chained])
+        pairs = np.array(rows, dtype=np.float64).reshape(-1, 4)
+        if not self.cfg.far_chains:
+            return pairs
+        from egomod.sim.camera import camera_centre
+
+        centres = np.array([camera_centre(frame_poses[f], self.camera) for f in inner])
+        return np.concatenate([pairs, self.far_chain_detections(feet, centres, dt)])
 
     def far_chain_detections(self, feet: list[np.ndarray], centres: np.ndarray, dt: float
                              ) -> np.ndarray:
