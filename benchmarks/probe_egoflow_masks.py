@@ -48,15 +48,14 @@ range (``EgoFlowConfig.readout``, ``head_range``)."""
 def _given_mask_encoder(**config):
     """An ``egoflow`` encoder that reads its masks from ``masks`` (set per clip: per frame, what
     :meth:`EgoFlowEncoder.masks_of` gives: the ``(H, W)`` bool mask and the one-sided test's
-    two halves, or None) instead of computing its residual test (so without the residual
-    itself: no far foot search, ``far_foot_grey``)."""
+    two halves, or None) instead of computing its residual test."""
     from egomod.encoders.egoflow import EgoFlowEncoder
 
     class GivenMaskEgoFlow(EgoFlowEncoder):
         masks: list[tuple] = []
 
-        def evidence_of(self, clip, frame_poses, f, depth=None):
-            return (*self.masks[f], None)
+        def masks_of(self, clip, frame_poses, f, depth=None):
+            return self.masks[f]
 
     return GivenMaskEgoFlow(**config)
 

@@ -142,11 +142,7 @@ def test_egoflow_one_sided_test_sees_a_walker_on_the_line_of_sight(heading):
     """A walker comes straight at a still robot (or walks straight away from it), 1.3–3.5 m
     ahead: its flat-coloured body covers its own outline of 0.75 s before and after, so the
     two-sided test finds no walker going that way; the one-sided test finds it, heading
-    toward (away from) the robot, on its line. Both tests as version 4 read them: version
-    5's foot search (``far_foot_grey``) gives the two-sided test's edge blobs, whose feet
-    are above the horizon, the walker's foot below them, and so detections that go the
-    walker's way."""
-    from egomod.encoders.egoflow import VERSION_4_KEYS
+    toward (away from) the robot, on its line."""
     from egomod.maps import Site
     from egomod.sim.render import Renderer, walls_and_solids
 
@@ -157,7 +153,7 @@ def test_egoflow_one_sided_test_sees_a_walker_on_the_line_of_sight(heading):
     walker = np.stack([np.full(8, 6.0), y0 + 1.2 * t * math.sin(heading)], axis=1)
     found = {}
     for test in ("either", "both"):
-        enc = make_encoder("egoflow", site="office", residual_test=test, **VERSION_4_KEYS)
+        enc = make_encoder("egoflow", site="office", residual_test=test)
         seg, groups, solids = walls_and_solids(site.geometry)
         renderer = Renderer(seg, groups, enc.camera, solids=solids)
         clip = np.stack([renderer.render(p, w[None], np.array([3]))
@@ -234,30 +230,19 @@ def test_egoflow_mask_opening_keeps_the_two_by_two_squares_in_place():
 
 
 
-def _hospital_renderer(camera):
+def test_egoflow_residuals_of_a_still_robot_are_zero_on_the_static_world_and_nan_out_of_range():
+    """A still robot looks north along the hospital's central corridor; a walker crosses it
+    3 m ahead. The static world's prediction of frame f is then frame f - 3 and f + 3 as they
+    are: the residuals are 0 on every static pixel that has a prediction, above the residual
+    threshold on the walker, and NaN (untested) where nothing is in the camera's range behind
+    a pixel and nowhere else inside the frame (its outermost pixels, whose interpolated
+    prediction reaches past the edge, may be untested too)."""
     from egomod.maps import Site
     from egomod.sim.render import Renderer, walls_and_solids
 
+    enc = make_encoder("egoflow", site="hospital")
     seg, groups, solids = walls_and_solids(Site.load("hospital").geometry)
-    return Renderer(seg, groups, camera, solids=solids)
-
-
-@pytest.mark.parametrize("far_field", [False, True])
-def test_egoflow_residuals_of_a_still_robot_are_zero_on_the_static_world_and_nan_out_of_range(
-        far_field):
-    """A still robot looks north along the hospital's central corridor; a walker crosses it
-    3 m ahead. The static world's prediction of frame f is then frame f - 3 and f + 3 as they
-    are: the residuals are 0 on every static pixel that has a prediction and above the
-    residual threshold on the walker. Without ``far_field`` (version 4) they are NaN
-    (untested) where nothing is in the camera's range behind a pixel and nowhere else inside
-    the frame (its outermost pixels, whose interpolated prediction reaches past the edge, may
-    be untested too); with it (version 5) those pixels are tested too, as points at
-    infinity."""
-    from egomod.encoders.egoflow import VERSION_4_KEYS
-
-    keys = {} if far_field else VERSION_4_KEYS
-    enc = make_encoder("egoflow", site="hospital", **keys)
-    renderer = _hospital_renderer(enc.camera)
+    renderer = Renderer(seg, groups, enc.camera, solids=solids)
     poses = still_poses(13.0, 10.0, math.pi / 2)
     walker = np.stack([12.0 + 1.2 * 0.25 * np.arange(8), np.full(8, 13.0)], axis=1)
     clip = np.stack([renderer.render(p, w[None], np.array([3]))
@@ -266,54 +251,17 @@ def test_egoflow_residuals_of_a_still_robot_are_zero_on_the_static_world_and_nan
     before, after = enc.residuals(clip, poses, f)
     out_of_range = ~np.isfinite(renderer.depth(poses[f]))
     assert out_of_range.sum() > 100  # the corridor runs on beyond the camera's 12 m
-    inner = (slice(1, -1), slice(1, -1))
     for res, g in ((before, f - 3), (after, f + 3)):
         assert res.shape == clip.shape[1:3] and res.dtype == np.float32
-        if far_field:
-            assert not np.isnan(res[inner]).any()
-        else:
-            assert np.isnan(res[out_of_range]).all()
-            assert np.array_equal(np.isnan(res[inner]), out_of_range[inner])
+        assert np.isnan(res[out_of_range]).all()
+        inner = (slice(1, -1), slice(1, -1))
+        assert np.array_equal(np.isnan(res[inner]), out_of_range[inner])
         people = (renderer.walker_mask(poses[f], walker[f][None], np.array([3]))
                   | renderer.walker_mask(poses[g], walker[g][None], np.array([3])))
         static = ~people & ~np.isnan(res)
         assert static.sum() > 0.9 * res.size
         assert np.abs(res[static]).max() < 1e-3
         assert np.nanmax(res[people]) > enc.cfg.residual_grey
-
-
-@pytest.mark.parametrize("heading", [0.0, math.pi])
-def test_egoflow_finds_a_far_walker_seen_against_the_corridor_beyond_range(heading):
-    """A walker crosses the hospital's central corridor 9.5-10 m ahead of a still robot, seen
-    against the corridor that runs on beyond the camera's 12 m. Version 4 tests none of the
-    pixels around it (no static depth) and so detects nothing; version 5 tests them as
-    points at infinity, searches the torso blob's foot further down (its faded legs are
-    within a few grey levels of the background: measured 2-9 on the legs, 20-26 at the foot)
-    and chains the far floor points: detections that go the walker's way (measured: 20 and
-    23, 95 and 91 % within 90 degrees of its heading, their resultant 15 and 2 degrees
-    off)."""
-    from egomod.encoders.egoflow import VERSION_4_KEYS
-
-    v5 = make_encoder("egoflow", site="hospital")
-    v4 = make_encoder("egoflow", site="hospital", **VERSION_4_KEYS)
-    renderer = _hospital_renderer(v5.camera)
-    poses = still_poses(13.0, 10.0, math.pi / 2)
-    t = 0.25 * np.arange(8)
-    x0, y0 = (11.5, 19.5) if heading == 0.0 else (14.5, 20.0)
-    walker = np.stack([x0 + 1.2 * t * math.cos(heading), np.full(8, y0)], axis=1)
-    clip = np.stack([renderer.render(p, w[None], np.array([3]))
-                     for p, w in zip(poses, walker, strict=True)])
-    assert len(v4.flow_detections(clip, poses)) == 0
-    det = v5.flow_detections(clip, poses)
-    assert len(det) >= 10
-    off = np.angle(np.exp(1j * (det[:, 2] - heading)))
-    assert (np.abs(off) < math.pi / 2).mean() >= 0.85
-    resultant = math.atan2(np.sin(det[:, 2]).sum(), np.cos(det[:, 2]).sum())
-    assert abs(np.angle(np.exp(1j * (resultant - heading)))) < math.radians(30)
-    # the floor points are where the walker is: 9.5-10 m ahead, not on the torso's rows
-    assert np.all(np.abs(det[:, 1] - y0) < 1.0)
-
-
 @pytest.mark.parametrize("test", ["either", "both"])
 def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns(test):
     from egomod.maps import Site
@@ -410,8 +358,8 @@ def test_egoflow_foot_check_drops_a_blob_on_a_wall_and_keeps_one_on_the_floor():
     class GivenMask(EgoFlowEncoder):
         given = None
 
-        def evidence_of(self, clip, frame_poses, f, depth=None):
-            return self.given, None, None  # no residual: no far foot search
+        def masks_of(self, clip, frame_poses, f, depth=None):
+            return self.given, None
 
     pose = pose_from_xy_yaw(3.0, 3.0, 0.0)
     poses = np.stack([pose] * 8)
@@ -623,45 +571,6 @@ def test_egoflow_track_readout_fits_one_velocity_per_chain():
         make_encoder("egoflow", site="office", head_range="yes")
 
 
-def test_egoflow_far_chains_allow_a_rows_range_along_the_line_of_sight_only():
-    """Far floor points (beyond far_range_m) are chained with a gate of max_speed * dt plus a
-    pixel row's range along the line of sight and a column's across it (at 10 m from a
-    camera 1 m up, fx = fy = 64 px: 0.75 + 101 / 64 = 2.33 m and 0.75 + 10 / 64 = 0.91 m);
-    a chain of at least far_min_points points gets one velocity, exact for points on a line
-    whatever their weights; nearer points are not chained."""
-    enc = make_encoder("egoflow", site="hospital")
-    assert enc.camera.fx == pytest.approx(64) and enc.camera.fy == pytest.approx(64)
-    dt, n = 0.25, 6
-    centres = np.tile([0.0, 0.0, 1.0], (n, 1))  # a still camera looking along +x
-    along, across = enc._sight_spread(np.array([10.0, 0.0]), centres[0])
-    assert along == pytest.approx(101 / 64) and across == pytest.approx(10 / 64)
-    exact = [np.array([9.0 + 0.1 * k, -4.0 + 0.3 * k]) for k in range(n)]  # (0.4, 1.2) m/s
-    jumpy = [np.array([10.0 + (0.8 if k % 2 else -0.8), -0.75 + 0.3 * k]) for k in range(n)]
-    near = [np.array([3.0, 0.3 * k]) for k in range(n)]  # 3 m away: version 4's pairs only
-    feet = [np.array([exact[k], jumpy[k], near[k]]) for k in range(n)]
-    det = enc.far_chain_detections(feet, centres, dt)
-    assert det.shape == (2 * n, 4)
-    first = det[:, 1] < -2.0  # the exact chain's points
-    assert np.allclose(det[first, 2], math.atan2(1.2, 0.4))
-    assert np.allclose(det[first, 3], math.hypot(1.2, 0.4))
-    # radial jumps of 1.6 m stay one chain; its radial noise leaves the lateral velocity
-    # (1.2 m/s along +y) within 0.1
-    v = det[~first, 3] * np.array([np.cos(det[~first, 2]), np.sin(det[~first, 2])])
-    assert np.allclose(v, v[:, :1]) and abs(v[1, 0] - 1.2) < 0.1
-    # a lateral jump of 1.5 m between frames 2 and 3 breaks the chain in two of 3 points:
-    # each shorter than far_min_points (4)
-    broken = [np.array([[9.0, 0.3 * k + (1.5 if k >= 3 else 0.0)]]) for k in range(n)]
-    assert len(enc.far_chain_detections(broken, centres, dt)) == 0
-    three = make_encoder("egoflow", site="hospital", far_min_points=3)
-    assert len(three.far_chain_detections(broken, centres, dt)) == n
-    with pytest.raises(ConfigError, match="far_min_points must be >= 2"):
-        make_encoder("egoflow", site="hospital", far_min_points=1)
-    with pytest.raises(ConfigError, match="far_foot_grey must be >= 0"):
-        make_encoder("egoflow", site="hospital", far_foot_grey=-1)
-    with pytest.raises(ConfigError, match="far_chains must be true or false"):
-        make_encoder("egoflow", site="hospital", far_chains="yes")
-
-
 def test_egoflow_head_range_averages_the_head_and_foot_ranges_on_one_line_of_sight():
     """A head 1.7 m tall seen at a row puts the walker at the range where that row meets 1.7 m;
     a foot point 20 % too far is moved halfway to it along its own line of sight, one 60 %
@@ -780,7 +689,7 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
     assert pred.encoder.config["mask"] == "depth"
     # the checkpoint knows which egoflow made its tokens; an older version's is read as that
     # version read clips (the keys it lacked at their old values), a newer one is refused
-    assert pred.checkpoint["encoder_version"] == pred.encoder.version == 5
+    assert pred.checkpoint["encoder_version"] == pred.encoder.version == 4
     old = tmp_path / "old.pt"
 
     def written_by(version, lacking=()):
@@ -793,19 +702,13 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
         torch.save(ckpt, old)
         return Predictor.from_checkpoint(old).encoder.config
 
-    version_5_keys = ("far_field", "far_foot_grey", "far_chains", "far_range_m",
-                      "far_min_points")
-    cfg = written_by(4, version_5_keys)
-    assert cfg["far_field"] is False and cfg["far_foot_grey"] == 0 and not cfg["far_chains"]
-    assert cfg["current_foot"] is True and cfg["shifted_opening"] is False
-    version_4_keys = version_5_keys + ("current_foot", "shifted_opening")
+    version_4_keys = ("current_foot", "shifted_opening")
     cfg = written_by(3, version_4_keys)
     assert cfg["current_foot"] is False and cfg["shifted_opening"] is True
     assert cfg["check_visibility"] is True and cfg["check_foot"] is True
-    assert cfg["far_field"] is False and cfg["far_chains"] is False
-    with pytest.raises(CheckpointError, match="trained on egoflow version 6 tokens, but this "
-                                              "egomod's egoflow is version 5 and cannot"):
-        written_by(6)
+    with pytest.raises(CheckpointError, match="trained on egoflow version 5 tokens, but this "
+                                              "egomod's egoflow is version 4 and cannot"):
+        written_by(5)
     # one written before the version was recorded reads clips as version 2 did
     cfg = written_by(None, version_4_keys + ("check_visibility", "check_foot"))
     assert cfg["check_visibility"] is False and cfg["check_foot"] is False

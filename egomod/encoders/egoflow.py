@@ -98,17 +98,7 @@ before version 3 records no ``encoder_version`` and lacks these keys:
 
 VERSION_3_KEYS = {"current_foot": False, "shifted_opening": True}
 """The config keys that make this encoder read clips as version 3 did (with
-:data:`VERSION_4_KEYS` and :data:`VERSION_2_CHECKS`, as version 2 did); a checkpoint of version
-3 or before lacks them."""
-
-VERSION_4_KEYS = {"far_field": False, "far_foot_grey": 0.0, "far_chains": False}
-"""The config keys that make this encoder read clips as version 4 did (no far-field test, no
-foot search, no far chains); a checkpoint of version 4 or before lacks them."""
-
-FAR_FIELD_M = 1.0e4
-"""``far_field``: the distance [m] at which a pixel with nothing in range is put: far enough
-that the robot's translation over a clip moves it by far less than a pixel (its rotation
-alone moves it)."""
+:data:`VERSION_2_CHECKS`, as version 2 did); a checkpoint of version 3 or before lacks them."""
 
 HEAD_RANGE_AGREEMENT = 0.35
 """``head_range`` uses the head's range only where it is within this fraction of the foot's
@@ -207,30 +197,6 @@ class EgoFlowConfig:
         Farthest [m] a chained floor point may be from the chain's last one.
     min_track_points : int
         Fewest floor points a chain needs for a velocity (>= 2).
-    far_field : bool
-        Test the pixels with nothing in the camera's range behind them (a corridor that runs
-        on past ``max_range_m``) as points at infinity, which the robot's rotation alone moves
-        in the image; without it (version 4) they have no prediction and are never tested,
-        and a walker seen against them is lost (more than half of those beyond 7 m on the
-        hospital family: docs/encoders.md, "Where the far walkers are lost").
-    far_foot_grey : float
-        For a blob whose floor point is beyond ``far_range_m`` (or misses the floor within
-        range), search its foot further down, within its columns and at most twice its
-        height: the lowest row below it that still differs from a warped neighbour by more
-        than this [0..255], kept where its floor point is beyond ``far_range_m`` too (a far
-        walker's legs are faded towards the background: its blob is often the torso alone;
-        :meth:`EgoFlowEncoder._foot_below`). 0: no search (version 4).
-    far_chains : bool
-        Chain the floor points beyond ``far_range_m`` over the clip's inner frames with a
-        gate that allows a pixel row's range along the line of sight (1.6 m at 10 m) and
-        fit each chain of at least ``far_min_points`` points one velocity, weighting each
-        point's range by its row's (:meth:`EgoFlowEncoder.far_chain_detections`); its points
-        are added to the detections with that velocity. Off (version 4): far walkers get the
-        0.25 s pairs only, whose velocities their range error swamps.
-    far_range_m : float
-        Where ``far_foot_grey`` and ``far_chains`` start [m], horizontal from the camera.
-    far_min_points : int
-        Fewest floor points a far chain needs for a velocity (>= 2).
     """
 
     site: str = "hospital"
@@ -255,21 +221,15 @@ class EgoFlowConfig:
     person_height_m: float = 1.7
     track_gate_m: float = 1.2
     min_track_points: int = 3
-    far_field: bool = True
-    far_foot_grey: float = 10.0
-    far_chains: bool = True
-    far_range_m: float = 7.0
-    far_min_points: int = 4
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "camera", dict(self.camera))
-        for key in ("grid", "frames", "min_blob_px", "reference_gap", "min_track_points",
-                    "far_min_points"):
+        for key in ("grid", "frames", "min_blob_px", "reference_gap", "min_track_points"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"egoflow config: {key} must be a positive integer, got {v!r}")
         for key in ("clip_duration_s", "residual_grey", "max_speed", "person_height_m",
-                    "track_gate_m", "depth_margin_m", "far_range_m"):
+                    "track_gate_m", "depth_margin_m"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
@@ -279,19 +239,13 @@ class EgoFlowConfig:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
         for key in ("head_range", "check_visibility", "check_foot", "current_foot",
-                    "shifted_opening", "far_field", "far_chains"):
+                    "shifted_opening"):
             if not isinstance(getattr(self, key), bool):
                 raise ConfigError(f"egoflow config: {key} must be true or false, got "
                                   f"{getattr(self, key)!r}")
-        for key in ("min_track_points", "far_min_points"):
-            if getattr(self, key) < 2:
-                raise ConfigError(f"egoflow config: {key} must be >= 2, got "
-                                  f"{getattr(self, key)}")
-        g = self.far_foot_grey
-        if isinstance(g, bool) or not (isinstance(g, (int, float)) and math.isfinite(g)
-                                       and g >= 0):
-            raise ConfigError(f"egoflow config: far_foot_grey must be >= 0 (0: no foot "
-                              f"search), got {g!r}")
+        if self.min_track_points < 2:
+            raise ConfigError(f"egoflow config: min_track_points must be >= 2, got "
+                              f"{self.min_track_points}")
         if not (0 <= self.min_speed < self.max_speed):
             raise ConfigError(f"egoflow config: need 0 <= min_speed < max_speed, got "
                               f"{self.min_speed}, {self.max_speed}")
@@ -312,9 +266,7 @@ class EgoFlowEncoder(VideoEncoder):
     #    check_foot)
     # 4: a blob's foot is the walker's at the frame, not its nearest ghost's (current_foot);
     #    the mask's opening no longer moves it a pixel down and right (shifted_opening)
-    # 5: pixels with nothing in range tested as points at infinity (far_field), far blobs'
-    #    feet searched further down (far_foot_grey), far floor points chained (far_chains)
-    version = 5
+    version = 4
     inputs = ("frames", "frame_poses")
 
     def __init__(self, config: EgoFlowConfig | None = None, **overrides: Any):
@@ -365,8 +317,6 @@ class EgoFlowEncoder(VideoEncoder):
             older.update(VERSION_2_CHECKS)
         if version < 4:
             older.update(VERSION_3_KEYS)
-        if version < 5:
-            older.update(VERSION_4_KEYS)
         return {**older, **config}
 
     def _encode_batch(self, clips: np.ndarray) -> np.ndarray:
@@ -432,52 +382,36 @@ class EgoFlowEncoder(VideoEncoder):
         halves: ``(H, W)`` bool each, the mask's pixels that differ from frame ``f − gap``
         and those that differ from ``f + gap`` (warped); None for the other masks. The
         halves tell a walker from its ghosts (``current_foot``)."""
-        mask, halves, _ = self.evidence_of(clip, frame_poses, f, depth)
-        return mask, halves
-
-    def evidence_of(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
-                  depth: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None,
-                             np.ndarray | None]:
-        """:meth:`masks_of` and, for the residual test, frame ``f``'s residual as the test
-        reads it: the larger of its two residuals at each pixel (the smaller for
-        ``residual_test="both"``), ``(H, W)`` float32, 0 where untested; None for the depth
-        mask. What the far foot search (``far_foot_grey``) reads, computed once."""
         if self.cfg.mask == "depth":
             d = self._static_depth(frame_poses[f])
             if depth is None:
                 raise InvalidArgumentError("egoflow with mask='depth' needs the clip's depth "
                                            "images")
-            return (np.asarray(depth[f], dtype=np.float32) < d - self.cfg.depth_margin_m,
-                    None, None)
-        diffs = [np.nan_to_num(diff, nan=0.0) for diff in self.residuals(clip, frame_poses, f)]
-        halves = [diff > self.cfg.residual_grey for diff in diffs]
+            return np.asarray(depth[f], dtype=np.float32) < d - self.cfg.depth_margin_m, None
+        halves = [np.nan_to_num(diff, nan=0.0) > self.cfg.residual_grey
+                  for diff in self.residuals(clip, frame_poses, f)]
         both = self.cfg.residual_test == "both"
         mask = halves[0] & halves[1] if both else halves[0] | halves[1]
         # thin lines along tile and wall edges (the static prediction's aliasing) go away
         mask = self._opened(mask)
         if both:
-            return mask, None, np.minimum(diffs[0], diffs[1])
-        return mask, (halves[0] & mask, halves[1] & mask), np.maximum(diffs[0], diffs[1])
+            return mask, None
+        return mask, (halves[0] & mask, halves[1] & mask)
 
     def residuals(self, clip: np.ndarray, frame_poses: np.ndarray, f: int
                   ) -> tuple[np.ndarray, np.ndarray]:
         """How much frame ``f`` differs from frames ``f − gap`` and ``f + gap`` (clamped to
         the clip) warped into it by the static world's flow (:meth:`static_flow`): two
         ``(H, W)`` float32 arrays, the largest absolute difference over the colour channels
-        [0..255] at each pixel; NaN where there is no prediction: the point leaves the other
+        [0..255] at each pixel; NaN where there is no prediction: nothing in the camera's
+        range at the pixel (no static depth, so no static flow; a person standing in front
+        of a corridor that runs on beyond range is never tested), the point leaves the other
         frame's view (the image's outermost pixels, whose interpolation reaches past the
-        edge, included), with ``check_visibility`` it is hidden from the other pose, and
-        without ``far_field`` nothing is in the camera's range at the pixel (no static
-        depth, so no static flow: a person standing in front of a corridor that runs on
-        beyond range is never tested). With ``far_field`` such a pixel is a point
-        :data:`FAR_FIELD_M` away, moved by the robot's rotation alone. The residual test
-        (:meth:`masks_of`) marks the pixels above ``residual_grey``."""
+        edge, included) or, with ``check_visibility``, is hidden from the other pose. The
+        residual test (:meth:`masks_of`) marks the pixels above ``residual_grey``."""
         import cv2
 
         d = self._static_depth(frame_poses[f])
-        if self.cfg.far_field:
-            d = np.where(np.isinf(d), np.float32(FAR_FIELD_M), d)
         img = clip[f].astype(np.float32)
         gap = self.cfg.reference_gap
         out = []
@@ -496,7 +430,6 @@ class EgoFlowEncoder(VideoEncoder):
                     depth: np.ndarray | None = None) -> np.ndarray:
         """World ``(x, y)`` [m] of the walkers in frame ``f``: the floor under each blob of
         self-moving pixels (its foot, :meth:`blob_feet`, back-projected onto the floor; with
-        ``far_foot_grey`` a far blob's foot searched further down, :meth:`_foot_below`; with
         ``check_foot`` only where that floor point is not behind the static surface the map
         puts at the pixel), ``(n, 2)``; ``depth`` the clip's depth images (``mask="depth"``
         only)."""
@@ -505,22 +438,11 @@ class EgoFlowEncoder(VideoEncoder):
         static = self._static_depth(frame_poses[f]) if self.cfg.check_foot else None
         centre = camera_centre(frame_poses[f], self.camera)
         tol_m, tol_rel = FOOT_TOLERANCE
-        mask, halves, residual = self.evidence_of(clip, frame_poses, f, depth)
-        search = self.cfg.far_foot_grey > 0 and residual is not None
         out = []
-        for row, cols, (top, left, right) in self.blob_feet(mask, halves):
+        for row, cols, (top, left, right) in self.blob_feet(
+                *self.masks_of(clip, frame_poses, f, depth)):
             p = self._floor_point(float(np.median(cols)) + 0.5, float(row) + 1.0,
                                   frame_poses[f])
-            if search and (p is None or math.hypot(p[0] - centre[0], p[1] - centre[1])
-                           > self.cfg.far_range_m):
-                below = self._foot_below(residual, row, top, left, right)
-                q = None if below is None else self._floor_point(
-                    float(np.median(below[1])) + 0.5, float(below[0]) + 1.0, frame_poses[f])
-                # a far walker's foot: one found nearer belongs to something else (what a
-                # wall's shading or a near walker's edges leave above the horizon)
-                if q is not None and (math.hypot(q[0] - centre[0], q[1] - centre[1])
-                                      > self.cfg.far_range_m):
-                    (row, cols), p = below, q
             if p is not None and self.cfg.check_foot:
                 # a foot this far away would be behind the wall or furniture seen there
                 behind = static[row, cols].max() * (1 + tol_rel) + tol_m
@@ -531,24 +453,6 @@ class EgoFlowEncoder(VideoEncoder):
             if p is not None:
                 out.append(p)
         return np.array(out, dtype=np.float64).reshape(-1, 2)
-
-    def _foot_below(self, residual: np.ndarray, row: int, top: int, left: int, right: int
-                    ) -> tuple[int, np.ndarray] | None:
-        """``far_foot_grey``: the foot of a far blob (foot ``row``, top ``top``, columns
-        ``left``…``right``) searched further down in ``residual`` (:meth:`evidence_of`): the
-        lowest row below it, at most twice the blob's height down (a torso's blob may lack
-        the head too) and never the image's last row, in which some of its columns differ
-        by more than ``far_foot_grey``; ``(row, columns)``, or None where there is none.
-        A far walker's blob is often its torso alone: its legs, faded towards the background
-        colour, may differ from what is behind them by a few grey levels only, but where the
-        foot meets the floor it differs by 20 or more (a rendered walker 10 m ahead: legs
-        2–9, foot row 20–26, torso 40–65). The rows between are not required to differ."""
-        last = min(residual.shape[0] - 2, row + 2 * (row - top + 1))
-        for r in range(last, row, -1):
-            hit = np.flatnonzero(residual[r, left:right + 1] > self.cfg.far_foot_grey)
-            if len(hit):
-                return r, left + hit
-        return None
 
     def blob_feet(self, mask: np.ndarray,
                   halves: tuple[np.ndarray, np.ndarray] | None = None
@@ -654,8 +558,7 @@ class EgoFlowEncoder(VideoEncoder):
         from egomod.sim.detections import associate_nearest
 
         dt = self.cfg.clip_duration_s / self.frames
-        inner = range(1, len(clip) - 1)
-        feet = [self.foot_points(clip, frame_poses, f, depth) for f in inner]
+        feet = [self.foot_points(clip, frame_poses, f, depth) for f in range(1, len(clip) - 1)]
         if self.cfg.readout == "tracks":
             return self._track_detections(feet, dt)
         rows = []
@@ -666,111 +569,7 @@ class EgoFlowEncoder(VideoEncoder):
                 speed = float(np.hypot(v[0], v[1]))
                 if self.cfg.min_speed <= speed <= self.cfg.max_speed:
                     rows.append((b[j, 0], b[j, 1], math.atan2(v[1], v[0]), speed))
-        pairs = np.array(rows, dtype=np.float64).reshape(-1, 4)
-        if not self.cfg.far_chains:
-            return pairs
-        from egomod.sim.camera import camera_centre
-
-        centres = np.array([camera_centre(frame_poses[f], self.camera) for f in inner])
-        return np.concatenate([pairs, self.far_chain_detections(feet, centres, dt)])
-
-    def far_chain_detections(self, feet: list[np.ndarray], centres: np.ndarray, dt: float
-                             ) -> np.ndarray:
-        """``far_chains``: detections from the floor points beyond ``far_range_m`` chained
-        over consecutive frames (rows as :meth:`flow_detections`).
-
-        A far floor point's bearing is good to a column (``r / fx`` sideways) but its range
-        only to a row (``(h² + r²) / (h · fy)`` along the line of sight, ``h`` the camera's
-        height: 1.6 m at 10 m), against 0.3 m of walking per 0.25 s frame step. So a chain's
-        end at one frame takes the next frame's far point (one to one, nearest first) whose
-        difference, split along and across the line of sight, is within ``max_speed · dt``
-        plus a row's range along it and a column's across; and each chain of at least
-        ``far_min_points`` points gets the velocity that fits its points by least squares
-        weighted with those two spreads (:meth:`_weighted_velocity`). Every point of the
-        chain becomes a detection with it, where its speed is within ``min_speed`` …
-        ``max_speed``.
-
-        Parameters
-        ----------
-        feet : list of numpy.ndarray
-            ``(n_k, 2)`` world floor points [m] of consecutive frames ``k``.
-        centres : numpy.ndarray
-            ``(len(feet), 3)`` the camera's centre [m] at those frames.
-        dt : float
-            Time between consecutive frames [s].
-        """
-        far = []
-        for pts, c in zip(feet, centres, strict=True):
-            far.append(pts[np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
-                           > self.cfg.far_range_m])
-        step = self.cfg.max_speed * dt
-        chains = [[(0, p)] for p in far[0]]
-        live = list(range(len(chains)))  # the chains that reached the last frame
-        for k in range(1, len(far)):
-            cost = np.full((len(live), len(far[k])), np.inf)
-            for a, ci in enumerate(live):
-                end = chains[ci][-1][1]
-                along, across = self._sight_spread(end, centres[k])
-                sight = (end - centres[k][:2]) / math.hypot(*(end - centres[k][:2]))
-                d = far[k] - end
-                radial = d @ sight
-                lateral = d @ np.array([-sight[1], sight[0]])
-                cost[a] = (radial / (step + along)) ** 2 + (lateral / (step + across)) ** 2
-            taken_a, taken_b = set(), set()
-            for flat in np.argsort(cost, axis=None):
-                a, b = np.unravel_index(flat, cost.shape)
-                if cost[a, b] > 1.0:
-                    break
-                if a in taken_a or b in taken_b:
-                    continue
-                taken_a.add(a)
-                taken_b.add(b)
-                chains[live[a]].append((k, far[k][b]))
-            next_live = [live[a] for a in sorted(taken_a)]
-            for b in range(len(far[k])):
-                if b not in taken_b:
-                    chains.append([(k, far[k][b])])
-                    next_live.append(len(chains) - 1)
-            live = next_live
-        rows = []
-        for chain in chains:
-            if len(chain) < self.cfg.far_min_points:
-                continue
-            v = self._weighted_velocity(chain, centres, dt)
-            speed = float(np.hypot(v[0], v[1]))
-            if self.cfg.min_speed <= speed <= self.cfg.max_speed:
-                heading = math.atan2(v[1], v[0])
-                rows.extend((q[0], q[1], heading, speed) for _, q in chain)
         return np.array(rows, dtype=np.float64).reshape(-1, 4)
-
-    def _sight_spread(self, point: np.ndarray, centre: np.ndarray) -> tuple[float, float]:
-        """``(along, across)`` [m]: how far one pixel row moves a floor point at ``point``
-        along the line of sight from the camera at ``centre`` ``(3,)``, and one column
-        across it (:meth:`far_chain_detections`)."""
-        r = math.hypot(point[0] - centre[0], point[1] - centre[1])
-        h = max(float(centre[2]), 1e-3)
-        return (h * h + r * r) / (h * self.camera.fy), r / self.camera.fx
-
-    def _weighted_velocity(self, chain: list[tuple[int, np.ndarray]], centres: np.ndarray,
-                           dt: float) -> np.ndarray:
-        """The ``(2,)`` velocity [m/s] of a chain of ``(frame, point)`` that fits its points
-        best by least squares, each point's error weighted by the inverse square of a pixel
-        row's range along its line of sight and a column's across it
-        (:meth:`_sight_spread`): the radial positions of far points are far noisier than
-        their bearings, and the fit trusts each as much as it deserves."""
-        normal = np.zeros((4, 4))
-        rhs = np.zeros(4)
-        for k, p in chain:
-            c = centres[k]
-            along, across = self._sight_spread(p, c)
-            u = (p - c[:2]) / math.hypot(*(p - c[:2]))
-            n = np.array([-u[1], u[0]])
-            w = np.outer(u, u) / along ** 2 + np.outer(n, n) / across ** 2  # (2, 2)
-            t = k * dt
-            jac = np.hstack([np.eye(2), t * np.eye(2)])  # position = a + v t
-            normal += jac.T @ w @ jac
-            rhs += jac.T @ w @ p
-        return np.linalg.lstsq(normal, rhs, rcond=None)[0][2:]
 
     def _track_detections(self, feet: list[np.ndarray], dt: float) -> np.ndarray:
         """``readout="tracks"``: the floor points of consecutive frames chained by
