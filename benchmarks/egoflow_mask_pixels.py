@@ -95,8 +95,8 @@ def _loss(feet: list[tuple], person: tuple, pixels: np.ndarray,
     if not mask[pixels].any():
         return 2
     _, _, left, right = person
-    rows = [row for row, cols, _ in feet if ((cols >= left) & (cols <= right)).any()]
-    return 4 if rows else 3
+    under = any(((cols >= left) & (cols <= right)).any() for _, cols, _ in feet)
+    return 4 if under else 3
 
 
 def _scene(args) -> dict:

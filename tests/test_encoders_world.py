@@ -229,7 +229,6 @@ def test_egoflow_mask_opening_keeps_the_two_by_two_squares_in_place():
     assert np.array_equal(shifted._opened(block), np.roll(block, (1, 1), axis=(0, 1)))
 
 
-
 def test_egoflow_residuals_of_a_still_robot_are_zero_on_the_static_world_and_nan_out_of_range():
     """A still robot looks north along the hospital's central corridor; a walker crosses it
     3 m ahead. The static world's prediction of frame f is then frame f - 3 and f + 3 as they
@@ -262,6 +261,8 @@ def test_egoflow_residuals_of_a_still_robot_are_zero_on_the_static_world_and_nan
         assert static.sum() > 0.9 * res.size
         assert np.abs(res[static]).max() < 1e-3
         assert np.nanmax(res[people]) > enc.cfg.residual_grey
+
+
 @pytest.mark.parametrize("test", ["either", "both"])
 def test_egoflow_sees_a_walker_while_the_robot_drives_and_turns(test):
     from egomod.maps import Site
