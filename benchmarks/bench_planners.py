@@ -327,10 +327,19 @@ def bench_ompl(cm: Costmap, budget: float, seed: int):
             rel = res.cost / opt.cost
             rows.append((f"{a} → {b}", planner, f"{res.cost:.2f}", f"{opt.cost:.2f}",
                          f"{rel:.3f}×", f"{res.planning_time_s:.2f}",
-                         f"{res.info['cost_evaluations']} cost evals"))
+                         f"{res.info['cost_evaluations']} cost evals" + _batches(res)))
     head = ("route", "planner", "cost", "A* optimum", "cost / A*", "time [s]", "note")
     return (f"OMPL planners on the hospital, {budget:g} s budget, seed {seed} (one run each)",
             markdown_table(head, rows))
+
+
+def _batches(res) -> str:
+    """FMT*'s batches (samples, and which finished) for the note column."""
+    batches = res.info.get("fmt_batches")
+    if not batches:
+        return ""
+    return "; batches " + ", ".join(
+        f"{b['samples']}{'' if b['cost'] is not None else ' (timed out)'}" for b in batches)
 
 
 def hospital_costmap():

@@ -77,3 +77,19 @@ def test_ompl_errors():
         plan(cm, (0.25, 0.25), (1.25, 0.25), planner="rrtstar", seed=0)
     with pytest.raises(ValueError, match="time_budget"):
         plan(cm, (0.25, 0.25), (1.25, 0.25), planner="rrtstar", time_budget=-1)
+
+
+def test_fmt_runs_doubling_batches_and_keeps_the_cheapest(walled):
+    res = plan(walled, (1.0, 1.0), (7.0, 1.0), planner="fmt", time_budget=1.0, seed=1)
+    batches = res.info["fmt_batches"]
+    sizes = [b["samples"] for b in batches]
+    assert sizes == [100 * 2 ** k for k in range(len(sizes))]
+    finished = [b["cost"] for b in batches if b["cost"] is not None]
+    assert finished and res.info["raw_cost"] == min(finished)
+    assert res.cost <= res.info["raw_cost"] + 1e-9  # the simplifier's result only if cheaper
+    assert sum(b["seconds"] for b in batches) <= 1.0 + 0.1  # within the budget (OMPL's slack)
+
+
+def test_fmt_with_no_time_for_a_batch_says_so(walled):
+    with pytest.raises(NoPathError, match=r"batches run: 100 samples; a larger time budget"):
+        plan(walled, (1.0, 1.0), (7.0, 1.0), planner="fmt", time_budget=1e-4, seed=1)

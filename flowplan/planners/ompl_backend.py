@@ -12,7 +12,9 @@ Concerns are kept apart as OMPL keeps them:
   gives A*'s edge costs; ``isSymmetric()`` is False; ``motionCostHeuristic`` is the Euclidean
   length (admissible because ``m ≥ 1``);
 * **planner**: RRT*, Informed RRT*, BIT* or FMT*, run for a time budget, then OMPL's path
-  simplifier (kept only if it lowers the cost).
+  simplifier (kept only if it lowers the cost). FMT* is one batch of samples, not anytime, so
+  it runs in doubling batches (100, 200, … samples) while the budget allows the next one, and
+  the cheapest finished batch's path is kept.
 
 PRM* is deliberately absent: with a Python objective it deadlocks in OMPL 2.0.1.
 
@@ -47,9 +49,13 @@ OMPL_PLANNERS = {
 }
 """flowplan planner name → OMPL geometric planner class."""
 
-FMT_SAMPLES_PER_SECOND = 500
-"""FMT* is one batch, not anytime: it gets ``500 × time_budget`` samples (at least 100),
-about what it processes in that time with the Python objective on the office map."""
+FMT_FIRST_BATCH = 100
+"""Samples in FMT*'s first batch; each further batch has twice as many (see
+:func:`_solve_fmt_batches`)."""
+
+FMT_GROWTH_FACTOR = 3.0
+"""A batch of twice the samples is predicted to take this many times as long (FMT* costs
+about ``n log n``, with margin): the next batch runs only if that much time is left."""
 
 _SEED: dict[str, int | None] = {"seed": None}
 
@@ -96,8 +102,9 @@ def plan_ompl(
     planner
         A key of :data:`OMPL_PLANNERS`.
     time_budget
-        Seconds for the planner's ``solve`` (the asymptotically optimal planners use all of
-        it); simplification gets up to a quarter of it on top.
+        Seconds for the planner's ``solve`` (RRT*, Informed RRT* and BIT* use all of it;
+        FMT* stops when its next, doubled batch is predicted not to fit); simplification gets
+        up to a quarter of it on top.
     seed
         OMPL's process-wide seed, an integer >= 1 (OMPL reserves 0; see the module
         docstring).
@@ -166,42 +173,45 @@ def _solve(ob, og, ou, cm, start_xy, goal_xy, planner, *, time_budget, seed, sim
     goal = si.allocState()
     goal[0], goal[1] = float(goal_xy[0]), float(goal_xy[1])
     ss.setStartAndGoalStates(start, goal)
-    algo = getattr(og, OMPL_PLANNERS[planner])(si)
-    if planner_range is not None and hasattr(algo, "setRange"):
-        algo.setRange(float(planner_range))
-    if planner == "fmt":
-        algo.setNumSamples(max(100, int(FMT_SAMPLES_PER_SECOND * float(time_budget))))
-    ss.setPlanner(algo)
-    ss.setup()
     t0 = time.perf_counter()
-    status = ss.solve(float(time_budget))
-    exact = bool(ss.haveExactSolutionPath())
-    status_text = str(status)
-    del status
-    path_xy = None
-    raw_cost = math.nan
+    if planner == "fmt":
+        path_xy, raw_cost, status_text, batches = _solve_fmt_batches(og, si, ss, cm,
+                                                                     float(time_budget))
+    else:
+        algo = getattr(og, OMPL_PLANNERS[planner])(si)
+        if planner_range is not None and hasattr(algo, "setRange"):
+            algo.setRange(float(planner_range))
+        ss.setPlanner(algo)
+        ss.setup()
+        status = ss.solve(float(time_budget))
+        status_text = str(status)
+        del status, algo
+        path_xy = _states(ss.getSolutionPath()) if ss.haveExactSolutionPath() else None
+        raw_cost = path_cost(cm, path_xy) if path_xy is not None else math.nan
+        batches = None
     kept_simplified = False
-    if exact:
-        path_xy = _states(ss.getSolutionPath())
-        raw_cost = path_cost(cm, path_xy)
-        if simplify and len(path_xy) > 2:
-            ss.simplifySolution(0.25 * float(time_budget))
-            simple = _states(ss.getSolutionPath())
-            if segments_free(cm, simple):
-                simple_cost = path_cost(cm, simple)
-                if simple_cost < raw_cost:
-                    path_xy = simple
-                    kept_simplified = True
+    if path_xy is not None and simplify and len(path_xy) > 2:
+        if planner == "fmt":  # the kept batch's path, which the last batch may have replaced
+            _set_solution(og, si, ss, path_xy)
+        ss.simplifySolution(0.25 * float(time_budget))
+        simple = _states(ss.getSolutionPath())
+        if segments_free(cm, simple):
+            simple_cost = path_cost(cm, simple)
+            if simple_cost < raw_cost:
+                path_xy = simple
+                kept_simplified = True
     elapsed = time.perf_counter() - t0
     # (ob.PlannerData would give vertex counts, but with BIT* it keeps the space alive.)
     counts = {"state_checks": checks[0], "motion_checks": validator.calls,
               "cost_evaluations": objective.calls}
     # Release every OMPL object (and the Python subclasses they hold) before returning.
     ss.clear()
-    del ss, algo, objective, validator, si, space, bounds, start, goal
+    del ss, objective, validator, si, space, bounds, start, goal
     if path_xy is None:
-        hint = ("; FMT* draws 500 samples per second of budget: a larger time budget gives "
-                "it more" if planner == "fmt" else "")
+        hint = ""
+        if planner == "fmt":
+            sizes = ", ".join(str(b[0]) for b in batches) or "none"
+            hint = f"; FMT* batches run: {sizes} samples; a larger time budget allows larger ones"
         raise NoPathError(
             f"{planner} found no exact solution from ({start_xy[0]:g}, {start_xy[1]:g}) to "
             f"({goal_xy[0]:g}, {goal_xy[1]:g}) m within {time_budget:g} s ({status_text}{hint})"
@@ -215,8 +225,66 @@ def _solve(ob, og, ou, cm, start_xy, goal_xy, planner, *, time_budget, seed, sim
         "simplified": kept_simplified,
         "solve_and_simplify_s": elapsed,
     }
+    if batches is not None:
+        info["fmt_batches"] = [{"samples": n, "seconds": t, "cost": c} for n, t, c in batches]
     info.update(counts)
     return path_xy, counts["motion_checks"], info
+
+
+def _solve_fmt_batches(og, si, ss, cm, time_budget):
+    """FMT* in doubling batches within ``time_budget`` s; ``(path_xy or None, cost, status,
+    batches)``.
+
+    FMT* is one batch of samples, not anytime: a batch too large for the machine (or the
+    map) runs out of time with nothing, one too small gives a poor path or none. So batches of
+    :data:`FMT_FIRST_BATCH`, twice that, … samples run while the time left is enough for the
+    next one (predicted from the last, :data:`FMT_GROWTH_FACTOR` × its time), and the
+    cheapest exact path of a finished batch is kept. ``batches`` lists ``(samples, seconds,
+    cost or None)``.
+    """
+    t_end = time.perf_counter() + time_budget
+    best, best_cost, status_text = None, math.inf, "no batch finished"
+    batches = []
+    n = FMT_FIRST_BATCH
+    while True:
+        left = t_end - time.perf_counter()
+        if left <= 0:
+            break
+        ss.clear()
+        algo = og.FMT(si)
+        algo.setNumSamples(n)
+        ss.setPlanner(algo)
+        ss.setup()
+        t = time.perf_counter()
+        status = ss.solve(left)
+        took = time.perf_counter() - t
+        status_text = str(status)
+        del status
+        cost = None
+        if ss.haveExactSolutionPath():
+            path = _states(ss.getSolutionPath())
+            cost = path_cost(cm, path)
+            if cost < best_cost:
+                best, best_cost = path, cost
+        batches.append((n, took, cost))
+        del algo
+        if "Timeout" in status_text or FMT_GROWTH_FACTOR * took > t_end - time.perf_counter():
+            break
+        n *= 2
+    ss.clear()
+    return best, best_cost, status_text, batches
+
+
+def _set_solution(og, si, ss, path_xy):
+    """Make ``path_xy`` (N, 2) [m] the problem's only solution path (for the simplifier)."""
+    pdef = ss.getProblemDefinition()
+    pdef.clearSolutionPaths()
+    states = []
+    for x, y in path_xy:
+        st = si.allocState()
+        st[0], st[1] = float(x), float(y)
+        states.append(st)
+    pdef.addSolutionPath(og.PathGeometric(si, states))
 
 
 def motion_callbacks(cm: Costmap):
