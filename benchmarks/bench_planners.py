@@ -334,12 +334,13 @@ def bench_ompl(cm: Costmap, budget: float, seed: int):
 
 
 def _batches(res) -> str:
-    """FMT*'s batches (samples, and which finished) for the note column."""
+    """FMT*'s batches (samples, and how those without a path ended) for the note column."""
     batches = res.info.get("fmt_batches")
     if not batches:
         return ""
     return "; batches " + ", ".join(
-        f"{b['samples']}{'' if b['cost'] is not None else ' (timed out)'}" for b in batches)
+        f"{b['samples']}{'' if b['cost'] is not None else ' (' + b['status'] + ')'}"
+        for b in batches)
 
 
 def hospital_costmap():

@@ -82,8 +82,11 @@ def test_ompl_errors():
 def test_fmt_runs_doubling_batches_and_keeps_the_cheapest(walled):
     res = plan(walled, (1.0, 1.0), (7.0, 1.0), planner="fmt", time_budget=1.0, seed=1)
     batches = res.info["fmt_batches"]
-    sizes = [b["samples"] for b in batches]
-    assert sizes == [100 * 2 ** k for k in range(len(sizes))]
+    assert batches[0]["samples"] == 100
+    for prev, nxt in zip(batches, batches[1:]):
+        # doubled, or (only while nothing was found) drawn again at the same size
+        assert nxt["samples"] == 2 * prev["samples"] or (
+            nxt["samples"] == prev["samples"] and prev["cost"] is None)
     finished = [b["cost"] for b in batches if b["cost"] is not None]
     assert finished and res.info["raw_cost"] == min(finished)
     assert res.cost <= res.info["raw_cost"] + 1e-9  # the simplifier's result only if cheaper

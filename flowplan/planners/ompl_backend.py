@@ -57,6 +57,9 @@ FMT_GROWTH_FACTOR = 3.0
 """A batch of twice the samples is predicted to take this many times as long (FMT* costs
 about ``n log n``, with margin): the next batch runs only if that much time is left."""
 
+FMT_REPEAT_FACTOR = 1.3
+"""Margin on a repeated batch of the same size (run only while no path has been found)."""
+
 _SEED: dict[str, int | None] = {"seed": None}
 
 
@@ -226,7 +229,8 @@ def _solve(ob, og, ou, cm, start_xy, goal_xy, planner, *, time_budget, seed, sim
         "solve_and_simplify_s": elapsed,
     }
     if batches is not None:
-        info["fmt_batches"] = [{"samples": n, "seconds": t, "cost": c} for n, t, c in batches]
+        info["fmt_batches"] = [{"samples": n, "seconds": t, "cost": c, "status": st}
+                               for n, t, c, st in batches]
     info.update(counts)
     return path_xy, counts["motion_checks"], info
 
@@ -239,7 +243,9 @@ def _solve_fmt_batches(og, si, ss, cm, time_budget):
     map) runs out of time with nothing, one too small gives a poor path or none. So batches of
     :data:`FMT_FIRST_BATCH`, twice that, … samples run while the time left is enough for the
     next one (predicted from the last, :data:`FMT_GROWTH_FACTOR` × its time), and the
-    cheapest exact path of a finished batch is kept. ``batches`` lists ``(samples, seconds,
+    cheapest exact path of a finished batch is kept. While no batch has found a path and the
+    doubled one would not fit, a batch of the same size is drawn again if
+    :data:`FMT_REPEAT_FACTOR` × the last one's time fits. ``batches`` lists ``(samples, seconds,
     cost or None)``.
     """
     t_end = time.perf_counter() + time_budget
@@ -266,11 +272,17 @@ def _solve_fmt_batches(og, si, ss, cm, time_budget):
             cost = path_cost(cm, path)
             if cost < best_cost:
                 best, best_cost = path, cost
-        batches.append((n, took, cost))
+        batches.append((n, took, cost, status_text))
         del algo
-        if "Timeout" in status_text or FMT_GROWTH_FACTOR * took > t_end - time.perf_counter():
+        left = t_end - time.perf_counter()
+        if "Timeout" in status_text:
             break
-        n *= 2
+        if FMT_GROWTH_FACTOR * took <= left:
+            n *= 2
+        elif best is None and FMT_REPEAT_FACTOR * took <= left:
+            continue  # nothing yet and no time to double: a fresh draw of the same size
+        else:
+            break
     ss.clear()
     return best, best_cost, status_text, batches
 
