@@ -321,8 +321,9 @@ def bench_ompl(cm: Costmap, budget: float, seed: int):
             try:
                 res = plan(cm, a, b, planner=planner, time_budget=budget, seed=seed)
             except Exception as exc:  # a planner that finds nothing is a result too
+                why = str(exc).rsplit("(", 1)[-1].rstrip(")")  # OMPL's status and hint
                 rows.append((f"{a} → {b}", planner, "—", f"{opt.cost:.2f}", "—", "—",
-                             type(exc).__name__))
+                             f"{type(exc).__name__}: {why}"))
                 continue
             rel = res.cost / opt.cost
             rows.append((f"{a} → {b}", planner, f"{res.cost:.2f}", f"{opt.cost:.2f}",

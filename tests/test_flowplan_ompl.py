@@ -43,7 +43,10 @@ def walled():
 def test_planner_returns_a_valid_comparable_path(walled, planner):
     start, goal = (1.0, 1.0), (7.0, 1.0)
     astar = plan(walled, start, goal)
-    res = plan(walled, start, goal, planner=planner, time_budget=0.6, seed=1)
+    # FMT* stops early once a doubled batch would not fit, so its larger budget costs little;
+    # it leaves room for a second draw on a busy machine (its 100-sample batch takes ~0.14 s).
+    budget = 1.0 if planner == "fmt" else 0.6
+    res = plan(walled, start, goal, planner=planner, time_budget=budget, seed=1)
     assert res.planner == planner
     assert res.path_xy[0].tolist() == astar.path_xy[0].tolist()  # same cell centres
     assert res.path_xy[-1].tolist() == astar.path_xy[-1].tolist()
@@ -83,7 +86,7 @@ def test_fmt_runs_doubling_batches_and_keeps_the_cheapest(walled):
     res = plan(walled, (1.0, 1.0), (7.0, 1.0), planner="fmt", time_budget=1.0, seed=1)
     batches = res.info["fmt_batches"]
     assert batches[0]["samples"] == 100
-    for prev, nxt in zip(batches, batches[1:]):
+    for prev, nxt in zip(batches[:-1], batches[1:], strict=True):
         # doubled, or (only while nothing was found) drawn again at the same size
         assert nxt["samples"] == 2 * prev["samples"] or (
             nxt["samples"] == prev["samples"] and prev["cost"] is None)
