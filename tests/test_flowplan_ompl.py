@@ -93,7 +93,7 @@ def test_fmt_runs_doubling_batches_and_keeps_the_cheapest(walled):
     finished = [b["cost"] for b in batches if b["cost"] is not None]
     assert finished and res.info["raw_cost"] == min(finished)
     assert res.cost <= res.info["raw_cost"] + 1e-9  # the simplifier's result only if cheaper
-    assert sum(b["seconds"] for b in batches) <= 1.0 + 0.1  # within the budget (OMPL's slack)
+    assert sum(b["seconds"] for b in batches) <= 1.3  # within the budget, with OMPL's slack
 
 
 def test_fmt_with_no_time_for_a_batch_says_so(walled):

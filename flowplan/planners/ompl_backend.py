@@ -213,7 +213,7 @@ def _solve(ob, og, ou, cm, start_xy, goal_xy, planner, *, time_budget, seed, sim
     if path_xy is None:
         hint = ""
         if planner == "fmt":
-            sizes = ", ".join(str(b[0]) for b in batches) or "none"
+            sizes = ", ".join(str(b[0]) for b in batches)
             hint = f"; FMT* batches run: {sizes} samples; a larger time budget allows larger ones"
         raise NoPathError(
             f"{planner} found no exact solution from ({start_xy[0]:g}, {start_xy[1]:g}) to "
@@ -253,9 +253,7 @@ def _solve_fmt_batches(og, si, ss, cm, time_budget):
     batches = []
     n = FMT_FIRST_BATCH
     while True:
-        left = t_end - time.perf_counter()
-        if left <= 0:
-            break
+        left = max(t_end - time.perf_counter(), 1e-6)  # the first batch runs whatever is left
         ss.clear()
         algo = og.FMT(si)
         algo.setNumSamples(n)
