@@ -30,7 +30,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from egomod.errors import EgoModError, InvalidArgumentError
+from egomod.errors import ConfigError, EgoModError, InvalidArgumentError
 from egomod.io import one_line
 
 EXIT_USAGE = 2
@@ -208,6 +208,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one process of a torchrun group (gloo on CPU, NCCL on GPUs)")
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
 
+    ts = sub.add_parser(
+        "train-segmenter", help="train the person segmenter egoflow's mask='segmenter' reads",
+        description="Train a small U-Net person segmenter on a dataset's training scenes, "
+        "labelled with the renderer's pixels of the people (the crowds simulated again), and "
+        "write it to --out (maps/<site>/person_segmenter.pt is the site's default).")
+    ts.add_argument("--data", required=True, type=Path, metavar="DIR")
+    ts.add_argument("--out", required=True, type=Path, metavar="FILE.pt")
+    ts.add_argument("--train-scenes", type=int, default=40, metavar="N")
+    ts.add_argument("--train-offset", type=int, default=0, metavar="K",
+                    help="skip the first K training scenes (e.g. those a probe fits on)")
+    ts.add_argument("--val-scenes", type=int, default=5, metavar="N")
+    ts.add_argument("--steps", type=int, default=3000)
+    ts.add_argument("--seed", type=int, default=0)
+    ts.add_argument("--workers", type=int, default=2,
+                    help="processes simulating the crowds again for the labels")
+    ts.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    ts.add_argument("--force", action="store_true", help="overwrite an existing --out")
+
     pr = sub.add_parser("predict", help="predict a global MoD from one egocentric clip")
     pr.add_argument("--checkpoint", required=True, type=Path, metavar="CK")
     src = pr.add_mutually_exclusive_group(required=True)
@@ -308,6 +326,29 @@ def _cmd_train(args) -> int:
         print(f"trained {config.epochs} epochs: train loss {row['train_loss']:.4f}, "
               f"val loss {row['val_loss']:.4f}, val flow MAE {row['val_flow_mae']:.4f}; "
               f"wrote {args.out / 'checkpoint.pt'} and {args.out / 'best.pt'}")
+    return 0
+
+
+def _cmd_train_segmenter(args) -> int:
+    from egomod.encoders.person_segmenter import train_person_segmenter
+
+    if args.out.exists() and not args.force:
+        raise ConfigError(f"{args.out} exists; pass --force to overwrite it")
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
+        import torch
+
+        torch.set_num_threads(args.threads)
+    seg = train_person_segmenter(args.data, train_scenes=args.train_scenes,
+                                 train_offset=args.train_offset, val_scenes=args.val_scenes,
+                                 steps=args.steps, seed=args.seed, workers=args.workers)
+    seg.save(args.out)
+    val = seg.meta.get("val")
+    scores = (f"; validation pixels: precision {val['precision']:.3f}, recall "
+              f"{val['recall']:.3f}, IoU {val['iou']:.3f}" if val else "")
+    print(f"trained {args.steps} steps in {seg.meta['train_seconds']:.0f} s (loss "
+          f"{seg.meta['final_loss']:.4f}){scores}; wrote {args.out}")
     return 0
 
 
@@ -596,6 +637,7 @@ COMMANDS = {
     ("simulate", None): _cmd_simulate,
     ("cameras", None): _cmd_cameras,
     ("train", None): _cmd_train,
+    ("train-segmenter", None): _cmd_train_segmenter,
     ("predict", None): _cmd_predict,
     ("evaluate", None): _cmd_evaluate,
 }

@@ -79,7 +79,7 @@ RESIDUAL_TESTS = ("either", "both")
 READOUTS = ("pairs", "tracks")
 """Values of :attr:`EgoFlowConfig.readout`."""
 
-MASKS = ("residual", "depth")
+MASKS = ("residual", "depth", "segmenter")
 """Values of :attr:`EgoFlowConfig.mask`."""
 
 VISIBILITY_TOLERANCE = (0.05, 0.03)
@@ -172,12 +172,22 @@ class EgoFlowConfig:
         Smallest blob of such pixels that counts as a walker [px].
     min_speed, max_speed : float
         Flow detections outside this speed range [m/s] are dropped (noise; mismatches).
-    mask : {"residual", "depth"}
+    mask : {"residual", "depth", "segmenter"}
         Where the moving pixels come from. ``"residual"``: the frames against their
         neighbours warped by the static world's flow (``residual_test``). ``"depth"``: a
         depth camera beside the RGB one (input ``depth``, ``(T, H, W)`` horizontal distance
         [m], inf beyond range): a pixel nearer than the map's static depth by more than
         ``depth_margin_m`` is someone there (people, or anything the map lacks).
+        ``"segmenter"``: a learned person segmenter on the RGB frames
+        (:mod:`egomod.encoders.person_segmenter`, file ``segmenter``): the people's pixels,
+        standing or walking, whole bodies where the motion tests find pieces.
+    segmenter : str
+        With ``mask="segmenter"``: the segmenter file, or ``"site"`` for the site's shipped
+        ``maps/<site>/person_segmenter.pt``. Where it is, not what it computes: left out of
+        the cache key (``segmenter_sha256`` is in it).
+    segmenter_sha256 : str
+        SHA-256 of the segmenter file, filled in when the encoder is built; when given (a
+        checkpoint's record) the file must match it.
     depth_margin_m : float
         How much nearer than the map a depth pixel must be to count [m] (depth noise; the
         map's own error).
@@ -221,6 +231,8 @@ class EgoFlowConfig:
     person_height_m: float = 1.7
     track_gate_m: float = 1.2
     min_track_points: int = 3
+    segmenter: str = "site"
+    segmenter_sha256: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "camera", dict(self.camera))
@@ -252,9 +264,19 @@ class EgoFlowConfig:
         if self.frames < 4:
             raise ConfigError("egoflow config: frames must be >= 4 (walkers are found in the "
                               "inner frames and matched between two of them)")
+        for key in ("segmenter", "segmenter_sha256"):
+            if not isinstance(getattr(self, key), str):
+                raise ConfigError(f"egoflow config: {key} must be a string, got "
+                                  f"{getattr(self, key)!r}")
+        if self.mask == "segmenter" and not self.segmenter:
+            raise ConfigError("egoflow config: mask='segmenter' needs a segmenter file (or "
+                              "'site' for the site's shipped one)")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        if self.mask != "segmenter":  # no segmenter: the configs (and cache keys) of before
+            del d["segmenter"], d["segmenter_sha256"]
+        return d
 
 
 class EgoFlowEncoder(VideoEncoder):
@@ -268,6 +290,7 @@ class EgoFlowEncoder(VideoEncoder):
     #    the mask's opening no longer moves it a pixel down and right (shifted_opening)
     version = 4
     inputs = ("frames", "frame_poses")
+    location_keys = ("segmenter",)
 
     def __init__(self, config: EgoFlowConfig | None = None, **overrides: Any):
         from egomod.maps import Site
@@ -277,6 +300,10 @@ class EgoFlowEncoder(VideoEncoder):
         cfg = config or EgoFlowConfig()
         if overrides:
             cfg = EgoFlowConfig(**{**cfg.to_dict(), **overrides})
+        self._segmenter = None
+        self._segmented_last: tuple[bytes, np.ndarray] | None = None
+        if cfg.mask == "segmenter":
+            self._segmenter, cfg = _load_segmenter(cfg)
         self.cfg = cfg
         # a depth camera's images join the inputs when the mask comes from them
         self.inputs = ("frames", "frame_poses") + (("depth",) if cfg.mask == "depth" else ())
@@ -375,6 +402,17 @@ class EgoFlowEncoder(VideoEncoder):
         """
         return self.masks_of(clip, frame_poses, f, depth)[0]
 
+    def _segmented(self, clip: np.ndarray) -> np.ndarray:
+        """The person segmenter's ``(T, H, W)`` masks of ``clip``, all inner frames in one
+        pass; the last clip's are kept (the read-out asks for them frame by frame)."""
+        import hashlib
+
+        clip = np.ascontiguousarray(clip)
+        key = hashlib.blake2b(clip.data, digest_size=16).digest()
+        if self._segmented_last is None or self._segmented_last[0] != key:
+            self._segmented_last = (key, self._segmenter.segment(clip))
+        return self._segmented_last[1]
+
     def masks_of(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
                  depth: np.ndarray | None = None
                  ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
@@ -382,6 +420,8 @@ class EgoFlowEncoder(VideoEncoder):
         halves: ``(H, W)`` bool each, the mask's pixels that differ from frame ``f − gap``
         and those that differ from ``f + gap`` (warped); None for the other masks. The
         halves tell a walker from its ghosts (``current_foot``)."""
+        if self.cfg.mask == "segmenter":
+            return self._segmented(clip)[f], None
         if self.cfg.mask == "depth":
             d = self._static_depth(frame_poses[f])
             if depth is None:
@@ -731,3 +771,22 @@ class EgoFlowEncoder(VideoEncoder):
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([centre[0] + t * (c * fwd - s * left),
                          centre[1] + t * (s * fwd + c * left)])
+
+
+def _load_segmenter(cfg: EgoFlowConfig):
+    """The person segmenter ``cfg`` names, and ``cfg`` with its file's SHA-256 filled in (a
+    given ``segmenter_sha256`` must match: a checkpoint trained on another segmenter's
+    tokens would read these ones wrongly)."""
+    from pathlib import Path
+
+    from egomod.encoders.person_segmenter import SEGMENTER_FILE, PersonSegmenter, file_sha256
+    from egomod.maps import Site
+
+    path = (Site.load(cfg.site).directory / SEGMENTER_FILE if cfg.segmenter == "site"
+            else Path(cfg.segmenter))
+    seg = PersonSegmenter.load(path)
+    sha = file_sha256(path)
+    if cfg.segmenter_sha256 and cfg.segmenter_sha256 != sha:
+        raise ConfigError(f"egoflow: the person segmenter {path} (sha256 {sha[:12]}…) is not "
+                          f"the one this config was made with ({cfg.segmenter_sha256[:12]}…)")
+    return seg, EgoFlowConfig(**{**cfg.to_dict(), "segmenter_sha256": sha})

@@ -1,0 +1,422 @@
+"""A learned person segmenter: the pixels of the people in an RGB frame, for ``egoflow``.
+
+``egoflow``'s motion tests find what moved by itself, but a walker's flat-coloured body
+matches itself from frame to frame, so its blobs are rarely whole bodies (pixel precision
+0.44, recall 0.74 for the one-sided test; docs/encoders.md), and on a perfect mask of the
+people the same read-out reaches the probe's target (the oracle row there). A real robot
+runs a person detector or segmenter on its camera; this module is that, small enough to
+train on the CPU in minutes from the simulator's own labels:
+
+* :class:`SegmenterNet`: a three-level U-Net (``widths`` channels per level) from three
+  consecutive frames ``f − 1, f, f + 1`` (9 channels: the neighbours let it use motion as
+  well as appearance) to a person logit per pixel of frame ``f``;
+* :class:`PersonSegmenter`: the trained net with the record of how it was trained; segments
+  a clip's inner frames, saves and loads itself (atomically; a file that is not one names
+  itself in the error);
+* :func:`train_person_segmenter`: trains one on a dataset's training scenes. The labels are
+  the renderer's own pixels of the people (:meth:`egomod.sim.render.Renderer.walker_mask`,
+  from each scene's crowd simulated again exactly as the dataset did): simulator internals
+  at training time only, as any detector is trained on labelled images; at inference the
+  segmenter sees the frames alone.
+
+``egoflow`` uses it with ``mask="segmenter"`` (the site's shipped
+``maps/<site>/person_segmenter.pt`` by default); ``egomod train-segmenter`` trains one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egomod.errors import ConfigError, InvalidArgumentError
+
+SEGMENTER_FORMAT = 1
+"""Version of the file :meth:`PersonSegmenter.save` writes."""
+
+DEFAULT_WIDTHS = (12, 24, 32)
+"""Channels of the U-Net's three levels."""
+
+SEGMENTER_FILE = "person_segmenter.pt"
+"""A site's shipped segmenter: ``maps/<site>/person_segmenter.pt``."""
+
+
+def _torch():
+    import torch
+
+    return torch
+
+
+def _net_class():
+    torch = _torch()
+    nn = torch.nn
+
+    def block(i: int, o: int):
+        return nn.Sequential(nn.Conv2d(i, o, 3, padding=1), nn.ReLU(inplace=True),
+                             nn.Conv2d(o, o, 3, padding=1), nn.ReLU(inplace=True))
+
+    class SegmenterNet(nn.Module):
+        """Three-level U-Net: ``(B, 9, H, W)`` frames ``f − 1, f, f + 1`` in [−0.5, 0.5] →
+        ``(B, H, W)`` person logits of frame ``f``. ``H`` and ``W`` must be multiples of 4."""
+
+        def __init__(self, widths: Sequence[int] = DEFAULT_WIDTHS):
+            super().__init__()
+            a, b, c = (int(w) for w in widths)
+            self.e1, self.e2, self.e3 = block(9, a), block(a, b), block(b, c)
+            self.d2, self.d1 = block(c + b, b), block(b + a, a)
+            self.out = nn.Conv2d(a, 1, 1)
+            self.pool = nn.MaxPool2d(2)
+            self.up = nn.Upsample(scale_factor=2, mode="nearest")
+
+        def forward(self, x):
+            x1 = self.e1(x)
+            x2 = self.e2(self.pool(x1))
+            x3 = self.e3(self.pool(x2))
+            y2 = self.d2(torch.cat([self.up(x3), x2], 1))
+            y1 = self.d1(torch.cat([self.up(y2), x1], 1))
+            return self.out(y1)[:, 0]
+
+    return SegmenterNet
+
+
+def SegmenterNet(widths: Sequence[int] = DEFAULT_WIDTHS):  # noqa: N802 - a class, made lazily
+    """The U-Net (module doc), built after torch's lazy import."""
+    return _net_class()(widths)
+
+
+def net_inputs(clips: np.ndarray, f: int):
+    """``(B, T, H, W, 3)`` uint8 clips → ``(B, 9, H, W)`` float32 tensor of frames ``f − 1,
+    f, f + 1``, scaled to [−0.5, 0.5]."""
+    torch = _torch()
+    x = torch.from_numpy(np.ascontiguousarray(clips[:, f - 1:f + 2])).float().div_(255.0)
+    b, t, h, w, c = x.shape
+    return x.permute(0, 1, 4, 2, 3).reshape(b, t * c, h, w) - 0.5
+
+
+class PersonSegmenter:
+    """A trained :class:`SegmenterNet` and the record of its training.
+
+    Parameters
+    ----------
+    net
+        The network (eval mode is set here).
+    widths
+        Its channels per level.
+    meta
+        JSON-able record: the dataset, scenes, steps, seed, validation pixel scores.
+    """
+
+    def __init__(self, net, widths: Sequence[int], meta: dict[str, Any] | None = None):
+        self.net = net.eval()
+        self.widths = tuple(int(w) for w in widths)
+        self.meta = dict(meta or {})
+
+    def logits(self, clips: np.ndarray, f: int) -> np.ndarray:
+        """``(B, H, W)`` float32 person logits of frame ``f`` (1 ≤ f ≤ T − 2) of ``clips``
+        ``(B, T, H, W, 3)`` uint8."""
+        torch = _torch()
+        clips = np.asarray(clips)
+        if clips.ndim != 5 or clips.shape[-1] != 3 or clips.dtype != np.uint8:
+            raise InvalidArgumentError(f"person segmenter: clips must be (B, T, H, W, 3) uint8, "
+                                       f"got {clips.shape} {clips.dtype}")
+        if not 1 <= f <= clips.shape[1] - 2:
+            raise InvalidArgumentError(f"person segmenter: frame {f} has no neighbour on both "
+                                       f"sides in a {clips.shape[1]}-frame clip")
+        if clips.shape[2] % 4 or clips.shape[3] % 4:
+            raise InvalidArgumentError(f"person segmenter: frames must be a multiple of 4 px "
+                                       f"high and wide, got {clips.shape[2]} x {clips.shape[3]}")
+        with torch.no_grad():
+            return self.net(net_inputs(clips, f)).numpy()
+
+    def segment(self, clip: np.ndarray) -> np.ndarray:
+        """``(T, H, W)`` bool: the people's pixels in each inner frame of ``clip`` ``(T, H, W,
+        3)`` uint8 (logit > 0), in one forward pass; the first and last frames, which lack a
+        neighbour, are False."""
+        torch = _torch()
+        clip = np.asarray(clip)
+        t = clip.shape[0] if clip.ndim == 4 else 0
+        if t < 3:
+            raise InvalidArgumentError(f"person segmenter: a clip must be (T >= 3, H, W, 3) "
+                                       f"uint8, got {clip.shape} {clip.dtype}")
+        self.logits(clip[None], 1)  # checks dtype, shape and size on one frame
+        x = torch.cat([net_inputs(clip[None], f) for f in range(1, t - 1)])
+        out = np.zeros(clip.shape[:3], dtype=bool)
+        with torch.no_grad():
+            out[1:-1] = self.net(x).numpy() > 0
+        return out
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the segmenter to ``path`` atomically (temp file + rename)."""
+        torch = _torch()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save({"format": SEGMENTER_FORMAT, "widths": list(self.widths),
+                    "state_dict": self.net.state_dict(), "meta": self.meta}, tmp)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> PersonSegmenter:
+        """Read a segmenter :meth:`save` wrote; ``ConfigError`` naming the file otherwise."""
+        torch = _torch()
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"person segmenter {path} does not exist (train one with "
+                              f"`egomod train-segmenter --data DATASET --out {path}`)")
+        try:
+            d = torch.load(path, map_location="cpu", weights_only=True)
+            if d.get("format") != SEGMENTER_FORMAT:
+                raise ValueError(f"format {d.get('format')!r}, expected {SEGMENTER_FORMAT}")
+            net = SegmenterNet(d["widths"])
+            net.load_state_dict(d["state_dict"])
+        except Exception as exc:  # any unreadable file is the same error for the user
+            raise ConfigError(f"{path} is not a person segmenter file: {exc}") from None
+        return cls(net, d["widths"], d.get("meta"))
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes (what identifies a segmenter in an encoder's config)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------- training
+def scene_labels(data: str | os.PathLike, scene: str) -> tuple[np.ndarray, np.ndarray]:
+    """A scene's frames and the renderer's masks of its people: ``(n, T, H, W, 3)`` uint8 and
+    ``(n, T, H, W)`` bool, the crowd simulated again as the dataset did (a few seconds)."""
+    from egomod.maps import Site
+    from egomod.probe import dataset_crowd
+    from egomod.sim.camera import CameraConfig
+    from egomod.sim.dataset import Dataset, positions_at
+    from egomod.sim.render import Renderer, walls_and_solids
+
+    ds = Dataset(data)
+    cfg = ds.config
+    site = Site.load(cfg.site)
+    camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
+                                     **dict(cfg.camera)})
+    segments, groups, solids = walls_and_solids(site.geometry)
+    renderer = Renderer(segments, groups, camera, solids=solids)
+    crowd = dataset_crowd(ds, scene)
+    sh = ds.load_shard(scene, ["frames", "frame_poses", "t_end"])
+    dur, nf = cfg.clip_duration_s, cfg.clip_frames
+    masks = np.zeros(sh["frames"].shape[:4], dtype=bool)
+    for k, (poses, t_end) in enumerate(zip(sh["frame_poses"], sh["t_end"], strict=True)):
+        t_frames = t_end - dur + dur * (np.arange(nf) + 1) / nf  # as the dataset rendered
+        for f in range(nf):
+            ids, xy = positions_at(crowd.data, crowd.record_dt, float(t_frames[f]))
+            masks[k, f] = renderer.walker_mask(poses[f], xy, ids)
+    return np.asarray(sh["frames"]), masks
+
+
+def _blob_weights(mask: np.ndarray, small_blob_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """A label mask's people: ``(k, 2)`` the centroid ``(row, col)`` of each blob (8-connected),
+    and ``(H, W)`` float32 pixel weights, ``max(1, small_blob_px / area)`` on a blob's pixels
+    and 1 elsewhere, so that a far walker of a few pixels counts about as much as a near one
+    (its foot row decides its range to within 1.5 m at 10 m)."""
+    import cv2
+
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
+                                                                   connectivity=8)
+    weight = np.ones(mask.shape, dtype=np.float32)
+    if n <= 1:
+        return np.zeros((0, 2), dtype=np.int64), weight
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float32)
+    per_blob = np.maximum(1.0, small_blob_px / np.maximum(area, 1.0))
+    per_blob[0] = 1.0  # the background
+    weight = per_blob[labels].astype(np.float32)
+    rows_cols = np.rint(centroids[1:, ::-1]).astype(np.int64)  # cv2 gives (x, y)
+    return rows_cols, weight
+
+
+def _labels_worker(args):
+    return scene_labels(*args)
+
+
+def pixel_counts(seg: PersonSegmenter, frames: np.ndarray, masks: np.ndarray
+                 ) -> tuple[int, int, int]:
+    """``(true positives, false positives, false negatives)``: pixels of ``seg``'s masks of
+    the inner frames of ``frames`` ``(n, T, H, W, 3)`` against ``masks`` ``(n, T, H, W)``."""
+    tp = fp = fn = 0
+    for f in range(1, frames.shape[1] - 1):
+        p = seg.logits(frames, f) > 0
+        t = masks[:, f]
+        tp += int((p & t).sum())
+        fp += int((p & ~t).sum())
+        fn += int((~p & t).sum())
+    return tp, fp, fn
+
+
+def pixel_scores(tp: int, fp: int, fn: int) -> dict[str, float]:
+    """Pixel precision, recall and IoU from :func:`pixel_counts`' counts."""
+    return {"precision": tp / max(tp + fp, 1), "recall": tp / max(tp + fn, 1),
+            "iou": tp / max(tp + fp + fn, 1)}
+
+
+def train_person_segmenter(
+    data: str | os.PathLike,
+    *,
+    train_scenes: int = 40,
+    train_offset: int = 0,
+    val_scenes: int = 5,
+    steps: int = 3000,
+    batch: int = 16,
+    crop: int = 64,
+    lr: float = 3e-3,
+    pos_weight: float = 3.0,
+    small_blob_px: float = 100.0,
+    widths: Sequence[int] = DEFAULT_WIDTHS,
+    seed: int = 0,
+    workers: int = 2,
+    progress: bool = True,
+) -> PersonSegmenter:
+    """Train a :class:`PersonSegmenter` on ``train_scenes`` of a dataset's training scenes.
+
+    Each step draws ``batch`` random ``crop`` × ``crop`` windows of random inner frames (60 %
+    of them around a person's pixel: people cover ~3 % of a frame) with random left-right
+    flips, and takes an Adam step (one-cycle schedule to ``lr``) on the pixels' binary
+    cross-entropy, people weighted ``pos_weight``, and a blob of fewer than ``small_blob_px``
+    pixels (a far walker) by ``small_blob_px / area`` more: every walker counts about the
+    same, not every pixel. Scored afterwards on the first
+    ``val_scenes`` validation scenes (pixel precision, recall, IoU; in ``meta``).
+
+    Parameters
+    ----------
+    data
+        A dataset folder (``egomod simulate``).
+    train_scenes, train_offset
+        Its training scenes ``train_offset … train_offset + train_scenes − 1`` (in the
+        split's order). An offset keeps them apart from scenes something else fits on (the
+        probe of ``benchmarks/probe_encoders.py`` fits on the first 40).
+    val_scenes
+        How many of its validation scenes to score on (may be 0).
+    steps, batch, crop
+        Optimiser steps, windows per step, window side [px] (a multiple of 4).
+    seed
+        Seeds the window draws and torch's initialisation.
+    workers
+        Processes that simulate the scenes' crowds again for the labels.
+    progress
+        A progress bar on stderr.
+
+    Raises
+    ------
+    ConfigError
+        For a bad setting (named) or a dataset without enough scenes.
+    """
+    torch = _torch()
+    from tqdm.auto import tqdm
+
+    from egomod.sim.dataset import Dataset
+
+    for name, v, lo in (("train_scenes", train_scenes, 1), ("train_offset", train_offset, 0),
+                        ("val_scenes", val_scenes, 0),
+                        ("steps", steps, 1), ("batch", batch, 1), ("crop", crop, 4),
+                        ("workers", workers, 1)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise ConfigError(f"train_person_segmenter: {name} must be an integer >= {lo}, "
+                              f"got {v!r}")
+    if crop % 4:
+        raise ConfigError(f"train_person_segmenter: crop must be a multiple of 4, got {crop}")
+    for name, v in (("lr", lr), ("pos_weight", pos_weight), ("small_blob_px", small_blob_px)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and v > 0):
+            raise ConfigError(f"train_person_segmenter: {name} must be > 0, got {v!r}")
+    ds = Dataset(data)
+    split = ds.splits
+    if (len(split["train"]) < train_offset + train_scenes
+            or len(split["val"]) < val_scenes):
+        raise ConfigError(f"{ds.path}: asked for train scenes {train_offset} … "
+                          f"{train_offset + train_scenes - 1} and {val_scenes} val scenes, "
+                          f"the dataset has {len(split['train'])} / {len(split['val'])}")
+    scenes = (split["train"][train_offset:train_offset + train_scenes]
+              + split["val"][:val_scenes])
+    t0 = time.perf_counter()
+    jobs = [(str(ds.path), s) for s in scenes]
+    bar = tqdm(total=len(jobs), desc="labels (crowds again)", disable=not progress)
+    labelled = []
+    if workers == 1:
+        for j in jobs:
+            labelled.append(_labels_worker(j))
+            bar.update()
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers) as pool:
+            for out in pool.map(_labels_worker, jobs):
+                labelled.append(out)
+                bar.update()
+    bar.close()
+    train, val = labelled[:train_scenes], labelled[train_scenes:]
+    h, w = train[0][0].shape[2:4]
+    if crop > min(h, w):
+        raise ConfigError(f"train_person_segmenter: crop {crop} px is larger than the "
+                          f"{h} x {w} px frames")
+    n_frames = train[0][0].shape[1]
+    if n_frames < 3:
+        raise ConfigError(f"{ds.path}: clips of {n_frames} frames have no inner frame")
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    net = SegmenterNet(widths)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps)
+    margin = min(8, crop // 4)
+    losses = []
+    bar = tqdm(range(steps), desc="segmenter", disable=not progress)
+    for _ in bar:
+        xs, ys, ws = [], [], []
+        for _ in range(batch):
+            frames, masks = train[rng.integers(len(train))]
+            c, f = int(rng.integers(frames.shape[0])), int(rng.integers(1, n_frames - 1))
+            blobs, weight = _blob_weights(masks[c, f], small_blob_px)
+            if len(blobs) and rng.random() < 0.6:
+                # around a random *person* (not pixel): far walkers are drawn as often as near
+                i, j = blobs[rng.integers(len(blobs))]
+                i0 = int(np.clip(i - rng.integers(margin, crop - margin), 0, h - crop))
+                j0 = int(np.clip(j - rng.integers(margin, crop - margin), 0, w - crop))
+            else:
+                i0, j0 = int(rng.integers(0, h - crop + 1)), int(rng.integers(0, w - crop + 1))
+            xs.append(net_inputs(frames[c:c + 1, :, i0:i0 + crop, j0:j0 + crop], f))
+            ys.append(torch.from_numpy(masks[c, f, i0:i0 + crop, j0:j0 + crop].copy())[None])
+            ws.append(torch.from_numpy(weight[i0:i0 + crop, j0:j0 + crop].copy())[None])
+        x, y, wt = torch.cat(xs), torch.cat(ys).float(), torch.cat(ws)
+        if rng.random() < 0.5:  # a mirrored corridor is as plausible as the corridor
+            x, y, wt = x.flip(-1), y.flip(-1), wt.flip(-1)
+        per_px = torch.nn.functional.binary_cross_entropy_with_logits(
+            net(x), y, weight=wt, pos_weight=torch.tensor(float(pos_weight)),
+            reduction="none")
+        loss = per_px.mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(loss.item())
+        bar.set_postfix(loss=f"{np.mean(losses[-50:]):.4f}")
+    bar.close()
+    meta = {
+        "dataset": str(ds.path.name), "site": ds.config.site,
+        "train_scenes": scenes[:train_scenes], "val_scenes": scenes[train_scenes:],
+        "steps": steps, "batch": batch, "crop": crop, "lr": lr, "pos_weight": pos_weight,
+        "small_blob_px": small_blob_px,
+        "seed": seed, "frame_px": [int(h), int(w)],
+        "first_loss": float(np.mean(losses[:10])),  # means over 10 steps
+        "final_loss": float(np.mean(losses[-10:])),
+        "train_seconds": round(time.perf_counter() - t0, 1),
+    }
+    seg = PersonSegmenter(net, widths, meta)
+    if val:
+        counts = np.sum([pixel_counts(seg, fr, m) for fr, m in val], axis=0)
+        seg.meta["val"] = pixel_scores(*(int(c) for c in counts))
+    return seg
