@@ -121,6 +121,12 @@ class PersonSegmenter:
         """``(B, H, W)`` float32 person logits of frame ``f`` (1 ≤ f ≤ T − 2) of ``clips``
         ``(B, T, H, W, 3)`` uint8."""
         torch = _torch()
+        clips = self._checked(clips, f)
+        with torch.no_grad():
+            return self.net(net_inputs(clips, f)).numpy()
+
+    @staticmethod
+    def _checked(clips: np.ndarray, f: int) -> np.ndarray:
         clips = np.asarray(clips)
         if clips.ndim != 5 or clips.shape[-1] != 3 or clips.dtype != np.uint8:
             raise InvalidArgumentError(f"person segmenter: clips must be (B, T, H, W, 3) uint8, "
@@ -131,8 +137,7 @@ class PersonSegmenter:
         if clips.shape[2] % 4 or clips.shape[3] % 4:
             raise InvalidArgumentError(f"person segmenter: frames must be a multiple of 4 px "
                                        f"high and wide, got {clips.shape[2]} x {clips.shape[3]}")
-        with torch.no_grad():
-            return self.net(net_inputs(clips, f)).numpy()
+        return clips
 
     def segment(self, clip: np.ndarray) -> np.ndarray:
         """``(T, H, W)`` bool: the people's pixels in each inner frame of ``clip`` ``(T, H, W,
@@ -144,7 +149,7 @@ class PersonSegmenter:
         if t < 3:
             raise InvalidArgumentError(f"person segmenter: a clip must be (T >= 3, H, W, 3) "
                                        f"uint8, got {clip.shape} {clip.dtype}")
-        self.logits(clip[None], 1)  # checks dtype, shape and size on one frame
+        self._checked(clip[None], 1)
         x = torch.cat([net_inputs(clip[None], f) for f in range(1, t - 1)])
         out = np.zeros(clip.shape[:3], dtype=bool)
         with torch.no_grad():
