@@ -289,12 +289,12 @@ def train_person_segmenter(
     """Train a :class:`PersonSegmenter` on ``train_scenes`` of a dataset's training scenes.
 
     Each step draws ``batch`` random ``crop`` × ``crop`` windows of random inner frames (60 %
-    of them around a person's pixel: people cover ~3 % of a frame) with random left-right
-    flips, and takes an Adam step (one-cycle schedule to ``lr``) on the pixels' binary
-    cross-entropy, people weighted ``pos_weight``, and a blob of fewer than ``small_blob_px``
-    pixels (a far walker) by ``small_blob_px / area`` more: every walker counts about the
-    same, not every pixel. Scored afterwards on the first
-    ``val_scenes`` validation scenes (pixel precision, recall, IoU; in ``meta``).
+    of them around a random person's centroid: people cover ~3 % of a frame) with random
+    left-right flips, and takes an Adam step (one-cycle schedule to ``lr``) on the pixels'
+    binary cross-entropy, people weighted ``pos_weight``, and a blob of fewer than
+    ``small_blob_px`` pixels (a far walker) by ``small_blob_px / area`` more: every walker
+    counts about the same, not every pixel. Scored afterwards on the first ``val_scenes``
+    validation scenes (pixel precision, recall, IoU; in ``meta``).
 
     Parameters
     ----------
