@@ -86,7 +86,7 @@ def test_training_saves_a_segmenter_that_loads_to_the_same_masks(tiny_dataset, t
 
     assert seg.meta["train_scenes"] == Dataset(tiny_dataset).splits["train"]
     assert len(seg.meta["train_scenes"]) == 1 and seg.meta["steps"] == 80
-    assert seg.meta["final_loss"] < 0.75 * seg.meta["first_loss"]  # it learns (1.27 → 0.60)
+    assert seg.meta["final_loss"] < 0.75 * seg.meta["first_loss"]  # it learns (1.17 → 0.62 here)
     path = seg.save(tmp_path / "seg.pt")
     again = PersonSegmenter.load(path)
     assert again.widths == (8, 8, 8) and again.meta == seg.meta
@@ -110,7 +110,7 @@ def test_load_names_a_missing_or_foreign_file(tmp_path):
 
 
 def test_shipped_segmenter_finds_near_and_far_walkers_in_the_corridor(hospital_renderer):
-    """Three walkers the training data never held (these ids, these places): 3, 6 and 10 m
+    """Three walkers rendered for the test, not drawn from a dataset scene: 3, 6 and 10 m
     ahead, crossing, standing, and coming along the corridor; the shipped segmenter marks
     most of each one's pixels and little else."""
     seg = PersonSegmenter.load(SHIPPED)
@@ -162,8 +162,8 @@ def test_egoflow_with_the_segmenter_reads_a_walker_coming_down_the_corridor(hosp
 def test_egoflow_without_the_segmenter_keeps_its_config_and_cache_key():
     enc = make_encoder("egoflow", site="hospital")
     assert "segmenter" not in enc.config and "segmenter_sha256" not in enc.config
-    # the key version 4 has had since it was written (docs/encoders.md's probes used it)
-    assert cache_key(enc) == cache_key(make_encoder("egoflow", **enc.config))
+    # the key it had before the segmenter existed (computed at git 8c9c330): caches stay valid
+    assert cache_key(enc) == "egoflow-6f9308227727"
 
 
 def test_train_segmenter_cli_refuses_bad_input_in_one_line(tiny_dataset, tmp_path, capsys):

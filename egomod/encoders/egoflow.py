@@ -301,7 +301,6 @@ class EgoFlowEncoder(VideoEncoder):
         if overrides:
             cfg = EgoFlowConfig(**{**cfg.to_dict(), **overrides})
         self._segmenter = None
-        self._segmented_last: tuple[bytes, np.ndarray] | None = None
         if cfg.mask == "segmenter":
             self._segmenter, cfg = _load_segmenter(cfg)
         self.cfg = cfg
@@ -402,17 +401,6 @@ class EgoFlowEncoder(VideoEncoder):
         """
         return self.masks_of(clip, frame_poses, f, depth)[0]
 
-    def _segmented(self, clip: np.ndarray) -> np.ndarray:
-        """The person segmenter's ``(T, H, W)`` masks of ``clip``, all inner frames in one
-        pass; the last clip's are kept (the read-out asks for them frame by frame)."""
-        import hashlib
-
-        clip = np.ascontiguousarray(clip)
-        key = hashlib.blake2b(clip.data, digest_size=16).digest()
-        if self._segmented_last is None or self._segmented_last[0] != key:
-            self._segmented_last = (key, self._segmenter.segment(clip))
-        return self._segmented_last[1]
-
     def masks_of(self, clip: np.ndarray, frame_poses: np.ndarray, f: int,
                  depth: np.ndarray | None = None
                  ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
@@ -421,7 +409,7 @@ class EgoFlowEncoder(VideoEncoder):
         and those that differ from ``f + gap`` (warped); None for the other masks. The
         halves tell a walker from its ghosts (``current_foot``)."""
         if self.cfg.mask == "segmenter":
-            return self._segmented(clip)[f], None
+            return self._segmenter.logits(np.asarray(clip)[None], f)[0] > 0, None
         if self.cfg.mask == "depth":
             d = self._static_depth(frame_poses[f])
             if depth is None:

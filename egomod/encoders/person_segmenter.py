@@ -30,10 +30,14 @@ import math
 import os
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from torch import nn
 
 from egomod.errors import ConfigError, InvalidArgumentError
 
@@ -47,53 +51,36 @@ SEGMENTER_FILE = "person_segmenter.pt"
 """A site's shipped segmenter: ``maps/<site>/person_segmenter.pt``."""
 
 
-def _torch():
-    import torch
-
-    return torch
-
-
-def _net_class():
-    torch = _torch()
-    nn = torch.nn
-
-    def block(i: int, o: int):
-        return nn.Sequential(nn.Conv2d(i, o, 3, padding=1), nn.ReLU(inplace=True),
-                             nn.Conv2d(o, o, 3, padding=1), nn.ReLU(inplace=True))
-
-    class SegmenterNet(nn.Module):
-        """Three-level U-Net: ``(B, 9, H, W)`` frames ``f − 1, f, f + 1`` in [−0.5, 0.5] →
-        ``(B, H, W)`` person logits of frame ``f``. ``H`` and ``W`` must be multiples of 4."""
-
-        def __init__(self, widths: Sequence[int] = DEFAULT_WIDTHS):
-            super().__init__()
-            a, b, c = (int(w) for w in widths)
-            self.e1, self.e2, self.e3 = block(9, a), block(a, b), block(b, c)
-            self.d2, self.d1 = block(c + b, b), block(b + a, a)
-            self.out = nn.Conv2d(a, 1, 1)
-            self.pool = nn.MaxPool2d(2)
-            self.up = nn.Upsample(scale_factor=2, mode="nearest")
-
-        def forward(self, x):
-            x1 = self.e1(x)
-            x2 = self.e2(self.pool(x1))
-            x3 = self.e3(self.pool(x2))
-            y2 = self.d2(torch.cat([self.up(x3), x2], 1))
-            y1 = self.d1(torch.cat([self.up(y2), x1], 1))
-            return self.out(y1)[:, 0]
-
-    return SegmenterNet
+def _block(i: int, o: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(i, o, 3, padding=1), nn.ReLU(inplace=True),
+                         nn.Conv2d(o, o, 3, padding=1), nn.ReLU(inplace=True))
 
 
-def SegmenterNet(widths: Sequence[int] = DEFAULT_WIDTHS):  # noqa: N802 - a class, made lazily
-    """The U-Net (module doc), built after torch's lazy import."""
-    return _net_class()(widths)
+class SegmenterNet(nn.Module):
+    """Three-level U-Net: ``(B, 9, H, W)`` frames ``f − 1, f, f + 1`` in [−0.5, 0.5] →
+    ``(B, H, W)`` person logits of frame ``f``. ``H`` and ``W`` must be multiples of 4."""
+
+    def __init__(self, widths: Sequence[int] = DEFAULT_WIDTHS):
+        super().__init__()
+        a, b, c = (int(w) for w in widths)
+        self.e1, self.e2, self.e3 = _block(9, a), _block(a, b), _block(b, c)
+        self.d2, self.d1 = _block(c + b, b), _block(b + a, a)
+        self.out = nn.Conv2d(a, 1, 1)
+        self.pool = nn.MaxPool2d(2)
+        self.up = nn.Upsample(scale_factor=2, mode="nearest")
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x1 = self.e1(x)
+        x2 = self.e2(self.pool(x1))
+        x3 = self.e3(self.pool(x2))
+        y2 = self.d2(torch.cat([self.up(x3), x2], 1))
+        y1 = self.d1(torch.cat([self.up(y2), x1], 1))
+        return self.out(y1)[:, 0]
 
 
 def net_inputs(clips: np.ndarray, f: int):
     """``(B, T, H, W, 3)`` uint8 clips → ``(B, 9, H, W)`` float32 tensor of frames ``f − 1,
     f, f + 1``, scaled to [−0.5, 0.5]."""
-    torch = _torch()
     x = torch.from_numpy(np.ascontiguousarray(clips[:, f - 1:f + 2])).float().div_(255.0)
     b, t, h, w, c = x.shape
     return x.permute(0, 1, 4, 2, 3).reshape(b, t * c, h, w) - 0.5
@@ -120,13 +107,6 @@ class PersonSegmenter:
     def logits(self, clips: np.ndarray, f: int) -> np.ndarray:
         """``(B, H, W)`` float32 person logits of frame ``f`` (1 ≤ f ≤ T − 2) of ``clips``
         ``(B, T, H, W, 3)`` uint8."""
-        torch = _torch()
-        clips = self._checked(clips, f)
-        with torch.no_grad():
-            return self.net(net_inputs(clips, f)).numpy()
-
-    @staticmethod
-    def _checked(clips: np.ndarray, f: int) -> np.ndarray:
         clips = np.asarray(clips)
         if clips.ndim != 5 or clips.shape[-1] != 3 or clips.dtype != np.uint8:
             raise InvalidArgumentError(f"person segmenter: clips must be (B, T, H, W, 3) uint8, "
@@ -137,29 +117,25 @@ class PersonSegmenter:
         if clips.shape[2] % 4 or clips.shape[3] % 4:
             raise InvalidArgumentError(f"person segmenter: frames must be a multiple of 4 px "
                                        f"high and wide, got {clips.shape[2]} x {clips.shape[3]}")
-        return clips
+        with torch.no_grad():
+            return self.net(net_inputs(clips, f)).numpy()
 
     def segment(self, clip: np.ndarray) -> np.ndarray:
         """``(T, H, W)`` bool: the people's pixels in each inner frame of ``clip`` ``(T, H, W,
-        3)`` uint8 (logit > 0), in one forward pass; the first and last frames, which lack a
-        neighbour, are False."""
-        torch = _torch()
+        3)`` uint8 (logit > 0); the first and last frames, which lack a neighbour, are
+        False. (One frame per pass: batching the six inner frames measured no faster.)"""
         clip = np.asarray(clip)
-        t = clip.shape[0] if clip.ndim == 4 else 0
-        if t < 3:
+        if clip.ndim != 4 or len(clip) < 3:
             raise InvalidArgumentError(f"person segmenter: a clip must be (T >= 3, H, W, 3) "
                                        f"uint8, got {clip.shape} {clip.dtype}")
-        self._checked(clip[None], 1)
-        x = torch.cat([net_inputs(clip[None], f) for f in range(1, t - 1)])
         out = np.zeros(clip.shape[:3], dtype=bool)
-        with torch.no_grad():
-            out[1:-1] = self.net(x).numpy() > 0
+        for f in range(1, len(clip) - 1):
+            out[f] = self.logits(clip[None], f)[0] > 0
         return out
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> Path:
         """Write the segmenter to ``path`` atomically (temp file + rename)."""
-        torch = _torch()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
@@ -171,7 +147,6 @@ class PersonSegmenter:
     @classmethod
     def load(cls, path: str | os.PathLike) -> PersonSegmenter:
         """Read a segmenter :meth:`save` wrote; ``ConfigError`` naming the file otherwise."""
-        torch = _torch()
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"person segmenter {path} does not exist (train one with "
@@ -204,15 +179,14 @@ def scene_labels(data: str | os.PathLike, scene: str) -> tuple[np.ndarray, np.nd
     from egomod.probe import dataset_crowd
     from egomod.sim.camera import CameraConfig
     from egomod.sim.dataset import Dataset, positions_at
-    from egomod.sim.render import Renderer, walls_and_solids
+    from egomod.sim.render import Renderer
 
     ds = Dataset(data)
     cfg = ds.config
     site = Site.load(cfg.site)
     camera = CameraConfig.from_dict({**CameraConfig.for_site(site.directory).to_dict(),
                                      **dict(cfg.camera)})
-    segments, groups, solids = walls_and_solids(site.geometry)
-    renderer = Renderer(segments, groups, camera, solids=solids)
+    renderer = Renderer.from_geometry(site.geometry, camera)
     crowd = dataset_crowd(ds, scene)
     sh = ds.load_shard(scene, ["frames", "frame_poses", "t_end"])
     dur, nf = cfg.clip_duration_s, cfg.clip_frames
@@ -243,10 +217,6 @@ def _blob_weights(mask: np.ndarray, small_blob_px: float) -> tuple[np.ndarray, n
     weight = per_blob[labels].astype(np.float32)
     rows_cols = np.rint(centroids[1:, ::-1]).astype(np.int64)  # cv2 gives (x, y)
     return rows_cols, weight
-
-
-def _labels_worker(args):
-    return scene_labels(*args)
 
 
 def pixel_counts(seg: PersonSegmenter, frames: np.ndarray, masks: np.ndarray
@@ -291,10 +261,10 @@ def train_person_segmenter(
     Each step draws ``batch`` random ``crop`` × ``crop`` windows of random inner frames (60 %
     of them around a random person's centroid: people cover ~3 % of a frame) with random
     left-right flips, and takes an Adam step (one-cycle schedule to ``lr``) on the pixels'
-    binary cross-entropy, people weighted ``pos_weight``, and a blob of fewer than
-    ``small_blob_px`` pixels (a far walker) by ``small_blob_px / area`` more: every walker
-    counts about the same, not every pixel. Scored afterwards on the first ``val_scenes``
-    validation scenes (pixel precision, recall, IoU; in ``meta``).
+    binary cross-entropy, people weighted ``pos_weight``, and the pixels of a blob of fewer
+    than ``small_blob_px`` pixels (a far walker) ``small_blob_px / area`` times as much on
+    top: every walker counts about the same, not every pixel. Scored afterwards on the first
+    ``val_scenes`` validation scenes (pixel precision, recall, IoU; in ``meta``).
 
     Parameters
     ----------
@@ -320,7 +290,6 @@ def train_person_segmenter(
     ConfigError
         For a bad setting (named) or a dataset without enough scenes.
     """
-    torch = _torch()
     from tqdm.auto import tqdm
 
     from egomod.sim.dataset import Dataset
@@ -348,20 +317,13 @@ def train_person_segmenter(
     scenes = (split["train"][train_offset:train_offset + train_scenes]
               + split["val"][:val_scenes])
     t0 = time.perf_counter()
-    jobs = [(str(ds.path), s) for s in scenes]
-    bar = tqdm(total=len(jobs), desc="labels (crowds again)", disable=not progress)
+    bar = tqdm(total=len(scenes), desc="labels (crowds again)", disable=not progress)
     labelled = []
-    if workers == 1:
-        for j in jobs:
-            labelled.append(_labels_worker(j))
+    with ProcessPoolExecutor(workers) if workers > 1 else nullcontext() as pool:
+        mapper = pool.map if pool is not None else map
+        for out in mapper(scene_labels, [str(ds.path)] * len(scenes), scenes):
+            labelled.append(out)
             bar.update()
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(workers) as pool:
-            for out in pool.map(_labels_worker, jobs):
-                labelled.append(out)
-                bar.update()
     bar.close()
     train, val = labelled[:train_scenes], labelled[train_scenes:]
     h, w = train[0][0].shape[2:4]

@@ -246,7 +246,7 @@ def _solve_fmt_batches(og, si, ss, cm, time_budget):
     cheapest exact path of a finished batch is kept. While no batch has found a path and the
     doubled one would not fit, a batch of the same size is drawn again if
     :data:`FMT_REPEAT_FACTOR` × the last one's time fits. ``batches`` lists ``(samples, seconds,
-    cost or None)``.
+    cost or None, OMPL's status)``.
     """
     t_end = time.perf_counter() + time_budget
     best, best_cost, status_text = None, math.inf, "no batch finished"
