@@ -199,3 +199,49 @@ def test_blob_weights_by_hand():
     assert np.all(w[1:3, 1:3] == 2.0) and w.sum() == 64 + 4
     empty, w0 = _blob_weights(np.zeros((4, 4), bool), 8.0)
     assert empty.shape == (0, 2) and np.all(w0 == 1.0)
+
+
+def test_blob_feet_reads_the_core_of_a_blob_by_hand():
+    enc = make_encoder("egoflow", site="hospital")
+    mask = np.zeros((16, 12), bool)
+    mask[2:10, 3:6] = True  # one blob: rows 2-9, columns 3-5
+    mask[12:14, 8:11] = True  # another, with no core pixel
+    core = np.zeros_like(mask)
+    core[3:8, 4] = True  # the first blob's core: rows 3-7, column 4
+    core[8, 5] = True  # its lowest core row: 8, column 5
+    core[0, 0] = True  # outside every blob: ignored
+    (r1, c1, box1), (r2, c2, box2) = enc.blob_feet(mask, core=core)
+    assert (r1, c1.tolist(), box1) == (8, [5], (3, 4, 5))
+    assert (r2, c2.tolist(), box2) == (13, [8, 9, 10], (12, 8, 10))  # the whole blob
+    (r0, c0, box0), _ = enc.blob_feet(mask)
+    assert (r0, c0.tolist(), box0) == (9, [3, 4, 5], (2, 3, 5))
+
+
+def test_foot_logit_is_checked_and_keyed():
+    for bad in (-1.0, float("nan"), True, "2"):
+        with pytest.raises(ConfigError, match="foot_logit must be >= 0"):
+            make_encoder("egoflow", site="hospital", foot_logit=bad)
+    assert "foot_logit" not in make_encoder("egoflow", site="hospital").config
+    a = make_encoder("egoflow", site="hospital", mask="segmenter")
+    b = make_encoder("egoflow", site="hospital", mask="segmenter", foot_logit=2.0)
+    assert b.config["foot_logit"] == 2.0 and cache_key(a) != cache_key(b)
+
+
+def test_foot_logit_reads_far_walkers_rows_nearer_the_truth(hospital_renderer):
+    """Walkers standing 7-11 m up the corridor, one at a time: the segmenter's logit-0 blob
+    overruns a far walker's outline (its foot too low: ranged too near); its pixels of logit
+    > 2 end nearer the renderer's own rows of it."""
+    seg = make_encoder("egoflow", site="hospital", mask="segmenter")._segmenter
+    enc = make_encoder("egoflow", site="hospital")
+    error = {0.0: 0, 2.0: 0}
+    for x in (12.2, 13.0, 13.8):
+        for y in (27.0, 28.0, 29.0, 30.0, 31.0):
+            standing = np.array([[x, y]])
+            clip, truth, _ = corridor_clip(hospital_renderer, lambda t, s=standing: s)
+            rows = np.flatnonzero(truth[3].any(axis=1))
+            logits = seg.logits(clip[None], 3)[0]
+            for fl in error:
+                (foot, _, (top, _, _)), = enc.blob_feet(logits > 0,
+                                                        core=logits > fl if fl else None)
+                error[fl] += abs(foot - rows[-1]) + abs(top - rows[0])
+    assert error[2.0] <= 0.5 * error[0.0], error  # 6 against 18 rows over the 15 walkers
