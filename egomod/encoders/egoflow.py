@@ -188,13 +188,6 @@ class EgoFlowConfig:
     segmenter_sha256 : str
         SHA-256 of the segmenter file, filled in when the encoder is built; when given (a
         checkpoint's record) the file must match it.
-    foot_logit : float
-        With ``mask="segmenter"``: a blob is the pixels of logit > 0, but its foot, top and
-        sides are read from its pixels of logit > ``foot_logit`` (the whole blob where none
-        is). The segmenter is trained with people weighted up (``pos_weight``, and far
-        walkers more), so its logit-0 blobs overrun the people's outline: by 1.5 rows at the
-        foot of a walker beyond 9 m, ranged 1.3 m too near (docs/encoders.md). 0 reads the
-        blob itself.
     depth_margin_m : float
         How much nearer than the map a depth pixel must be to count [m] (depth noise; the
         map's own error).
@@ -240,7 +233,6 @@ class EgoFlowConfig:
     min_track_points: int = 3
     segmenter: str = "site"
     segmenter_sha256: str = ""
-    foot_logit: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "camera", dict(self.camera))
@@ -276,10 +268,6 @@ class EgoFlowConfig:
             if not isinstance(getattr(self, key), str):
                 raise ConfigError(f"egoflow config: {key} must be a string, got "
                                   f"{getattr(self, key)!r}")
-        if (isinstance(self.foot_logit, bool) or not isinstance(self.foot_logit, (int, float))
-                or not (math.isfinite(self.foot_logit) and self.foot_logit >= 0)):
-            raise ConfigError(f"egoflow config: foot_logit must be >= 0, got "
-                              f"{self.foot_logit!r}")
         if self.mask == "segmenter" and not self.segmenter:
             raise ConfigError("egoflow config: mask='segmenter' needs a segmenter file (or "
                               "'site' for the site's shipped one)")
@@ -287,7 +275,7 @@ class EgoFlowConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         if self.mask != "segmenter":  # no segmenter: the configs (and cache keys) of before
-            del d["segmenter"], d["segmenter_sha256"], d["foot_logit"]
+            del d["segmenter"], d["segmenter_sha256"]
         return d
 
 
@@ -478,14 +466,9 @@ class EgoFlowEncoder(VideoEncoder):
         static = self._static_depth(frame_poses[f]) if self.cfg.check_foot else None
         centre = camera_centre(frame_poses[f], self.camera)
         tol_m, tol_rel = FOOT_TOLERANCE
-        if self.cfg.mask == "segmenter":
-            logits = self._segmenter.logits(np.asarray(clip)[None], f)[0]
-            core = logits > self.cfg.foot_logit if self.cfg.foot_logit > 0 else None
-            feet = self.blob_feet(logits > 0, core=core)
-        else:
-            feet = self.blob_feet(*self.masks_of(clip, frame_poses, f, depth))
         out = []
-        for row, cols, (top, left, right) in feet:
+        for row, cols, (top, left, right) in self.blob_feet(
+                *self.masks_of(clip, frame_poses, f, depth)):
             p = self._floor_point(float(np.median(cols)) + 0.5, float(row) + 1.0,
                                   frame_poses[f])
             if p is not None and self.cfg.check_foot:
@@ -500,16 +483,13 @@ class EgoFlowEncoder(VideoEncoder):
         return np.array(out, dtype=np.float64).reshape(-1, 2)
 
     def blob_feet(self, mask: np.ndarray,
-                  halves: tuple[np.ndarray, np.ndarray] | None = None, *,
-                  core: np.ndarray | None = None
+                  halves: tuple[np.ndarray, np.ndarray] | None = None
                   ) -> list[tuple[int, np.ndarray, tuple[int, int, int]]]:
         """The feet of ``mask``'s blobs (8-connected, at least ``min_blob_px`` pixels):
         ``(row, columns, (top, left, right))`` per blob whose foot is in view (not on the
         image's last row): the foot is its lowest row and ``top`` its highest or, given the
         one-sided test's ``halves`` (:meth:`masks_of`) and ``current_foot``, the walker's at
-        the frame (:meth:`_current_foot`); ``left`` and ``right`` bound the blob [px]. Given
-        ``core`` ``(H, W)`` bool (the segmenter's pixels of logit > ``foot_logit``), all four
-        are read from the blob's pixels in it, where it has any."""
+        the frame (:meth:`_current_foot`); ``left`` and ``right`` bound the blob [px]."""
         import cv2
 
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
@@ -528,17 +508,7 @@ class EgoFlowEncoder(VideoEncoder):
             if row >= mask.shape[0] - 1:
                 continue  # cut by the image border: its foot is not in view
             left = int(stats[k, cv2.CC_STAT_LEFT])
-            right = left + int(stats[k, cv2.CC_STAT_WIDTH]) - 1
-            if core is not None:
-                window = (slice(top, row + 1), slice(left, right + 1))
-                inside = core[window] & (labels[window] == k)
-                rows = np.flatnonzero(inside.any(axis=1))
-                if len(rows):
-                    sides = np.flatnonzero(inside.any(axis=0))
-                    row, top = top + int(rows[-1]), top + int(rows[0])
-                    cols = left + np.flatnonzero(inside[rows[-1]])
-                    left, right = left + int(sides[0]), left + int(sides[-1])
-            out.append((row, cols, (top, left, right)))
+            out.append((row, cols, (top, left, left + int(stats[k, cv2.CC_STAT_WIDTH]) - 1)))
         return out
 
     def _opened(self, mask: np.ndarray) -> np.ndarray:
