@@ -199,33 +199,3 @@ def test_blob_weights_by_hand():
     assert np.all(w[1:3, 1:3] == 2.0) and w.sum() == 64 + 4
     empty, w0 = _blob_weights(np.zeros((4, 4), bool), 8.0)
     assert empty.shape == (0, 2) and np.all(w0 == 1.0)
-
-
-def test_subpixel_edges_by_hand():
-    from egomod.encoders.egoflow import subpixel_edges
-
-    logits = np.full((6, 5), -4.0)
-    logits[1:4, 1:3] = 4.0  # a blob: rows 1-3, columns 1-2
-    logits[3, 1] = 1.0  # its foot: 1 / (1 + 4) of a row below row 3's centre ...
-    logits[3, 2] = 4.0  # ... and 4 / 8 below it
-    logits[1, 2] = 12.0  # its top: 12 / 16 of a row above row 1's centre, 4 / 8 in column 1
-    v_foot, v_top = subpixel_edges(logits, 3, np.array([1, 2]), 1, 1, 2)
-    assert v_foot == pytest.approx(3.5 + 0.5 * (0.2 + 0.5))
-    assert v_top == pytest.approx(1.5 - 0.5 * (0.5 + 0.75))
-    # a logit just above 0 at the edge puts the edge at the pixel's centre; on the border,
-    # the row's own edges
-    logits[3, 1:3] = 1e-9
-    assert subpixel_edges(logits, 3, np.array([1, 2]), 1, 1, 2)[0] == pytest.approx(3.5)
-    edge = np.full((3, 3), 5.0)
-    assert subpixel_edges(edge, 2, np.array([0, 1]), 0, 0, 2) == (3.0, 0.0)
-
-
-def test_foot_edge_is_checked_and_keyed():
-    with pytest.raises(ConfigError, match="foot_edge must be one of"):
-        make_encoder("egoflow", site="hospital", mask="segmenter", foot_edge="half")
-    with pytest.raises(ConfigError, match="needs mask='segmenter'"):
-        make_encoder("egoflow", site="hospital", foot_edge="subpixel")
-    a = make_encoder("egoflow", site="hospital", mask="segmenter")
-    b = make_encoder("egoflow", site="hospital", mask="segmenter", foot_edge="subpixel")
-    assert "foot_edge" not in a.config and b.config["foot_edge"] == "subpixel"
-    assert cache_key(a) != cache_key(b)

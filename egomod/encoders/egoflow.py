@@ -80,7 +80,6 @@ READOUTS = ("pairs", "tracks")
 """Values of :attr:`EgoFlowConfig.readout`."""
 
 MASKS = ("residual", "depth", "segmenter")
-FOOT_EDGES = ("row", "subpixel")
 """Values of :attr:`EgoFlowConfig.mask`."""
 
 VISIBILITY_TOLERANCE = (0.05, 0.03)
@@ -189,13 +188,6 @@ class EgoFlowConfig:
     segmenter_sha256 : str
         SHA-256 of the segmenter file, filled in when the encoder is built; when given (a
         checkpoint's record) the file must match it.
-    foot_edge : {"row", "subpixel"}
-        Where in the image a blob's foot and top are. ``"row"``: the bottom edge of its
-        lowest row of pixels and the top edge of its highest. ``"subpixel"`` (with
-        ``mask="segmenter"``): where the segmenter's logit crosses 0 between the edge row and
-        the next one out, interpolated linearly between their pixel centres (averaged over
-        the edge row's columns), so that a walker's foot moves smoothly from frame to frame
-        instead of by whole rows (one row is 1.5 m at 10 m).
     depth_margin_m : float
         How much nearer than the map a depth pixel must be to count [m] (depth noise; the
         map's own error).
@@ -241,7 +233,6 @@ class EgoFlowConfig:
     min_track_points: int = 3
     segmenter: str = "site"
     segmenter_sha256: str = ""
-    foot_edge: str = "row"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "camera", dict(self.camera))
@@ -255,7 +246,7 @@ class EgoFlowConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
         for key, allowed in (("residual_test", RESIDUAL_TESTS), ("mask", MASKS),
-                             ("readout", READOUTS), ("foot_edge", FOOT_EDGES)):
+                             ("readout", READOUTS)):
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
@@ -277,9 +268,6 @@ class EgoFlowConfig:
             if not isinstance(getattr(self, key), str):
                 raise ConfigError(f"egoflow config: {key} must be a string, got "
                                   f"{getattr(self, key)!r}")
-        if self.foot_edge == "subpixel" and self.mask != "segmenter":
-            raise ConfigError("egoflow config: foot_edge='subpixel' reads the segmenter's "
-                              "logits; it needs mask='segmenter'")
         if self.mask == "segmenter" and not self.segmenter:
             raise ConfigError("egoflow config: mask='segmenter' needs a segmenter file (or "
                               "'site' for the site's shipped one)")
@@ -288,8 +276,6 @@ class EgoFlowConfig:
         d = asdict(self)
         if self.mask != "segmenter":  # no segmenter: the configs (and cache keys) of before
             del d["segmenter"], d["segmenter_sha256"]
-        if self.foot_edge == "row":  # the read-out of before: its configs and keys stay
-            del d["foot_edge"]
         return d
 
 
@@ -480,25 +466,18 @@ class EgoFlowEncoder(VideoEncoder):
         static = self._static_depth(frame_poses[f]) if self.cfg.check_foot else None
         centre = camera_centre(frame_poses[f], self.camera)
         tol_m, tol_rel = FOOT_TOLERANCE
-        logits = None
-        if self.cfg.foot_edge == "subpixel":
-            logits = self._segmenter.logits(np.asarray(clip)[None], f)[0]
-            feet = self.blob_feet(logits > 0)
-        else:
-            feet = self.blob_feet(*self.masks_of(clip, frame_poses, f, depth))
         out = []
-        for row, cols, (top, left, right) in feet:
-            v_foot, v_top = float(row) + 1.0, float(top)
-            if logits is not None:
-                v_foot, v_top = subpixel_edges(logits, row, cols, top, left, right)
-            p = self._floor_point(float(np.median(cols)) + 0.5, v_foot, frame_poses[f])
+        for row, cols, (top, left, right) in self.blob_feet(
+                *self.masks_of(clip, frame_poses, f, depth)):
+            p = self._floor_point(float(np.median(cols)) + 0.5, float(row) + 1.0,
+                                  frame_poses[f])
             if p is not None and self.cfg.check_foot:
                 # a foot this far away would be behind the wall or furniture seen there
                 behind = static[row, cols].max() * (1 + tol_rel) + tol_m
                 if math.hypot(p[0] - centre[0], p[1] - centre[1]) > behind:
                     p = None
             if p is not None and self.cfg.head_range:
-                p = self._head_ranged(p, 0.5 * (left + right + 1), v_top, frame_poses[f])
+                p = self._head_ranged(p, 0.5 * (left + right + 1), float(top), frame_poses[f])
             if p is not None:
                 out.append(p)
         return np.array(out, dtype=np.float64).reshape(-1, 2)
@@ -780,30 +759,6 @@ class EgoFlowEncoder(VideoEncoder):
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([centre[0] + t * (c * fwd - s * left),
                          centre[1] + t * (s * fwd + c * left)])
-
-
-def subpixel_edges(logits: np.ndarray, row: int, cols: np.ndarray, top: int, left: int,
-                   right: int) -> tuple[float, float]:
-    """``(v_foot, v_top)``: a segmenter blob's bottom and top edges [px, continuous image
-    rows] where its ``logits`` ``(H, W)`` cross 0 (``foot_edge="subpixel"``).
-
-    The foot: in each of the blob's ``cols`` on its lowest ``row``, between that pixel's
-    centre (``row + 0.5``, logit ``a > 0``) and the one below's (logit ``b <= 0``), at
-    ``row + 0.5 + a / (a − b)``; the mean over the columns. The top likewise, upward from
-    the columns of ``top`` (within ``left … right``) whose logit is > 0. An edge on the image
-    border is the row's own edge (``row + 1``, ``top``)."""
-    h = logits.shape[0]
-    v_foot = float(row) + 1.0
-    if row + 1 < h:
-        a, b = logits[row, cols], logits[row + 1, cols]
-        v_foot = float(np.mean(row + 0.5 + a / np.maximum(a - b, 1e-6)))
-    v_top = float(top)
-    span = np.arange(left, right + 1)
-    up = span[logits[top, span] > 0]
-    if top > 0 and len(up):
-        a, b = logits[top, up], logits[top - 1, up]
-        v_top = float(np.mean(top + 0.5 - a / np.maximum(a - b, 1e-6)))
-    return v_foot, v_top
 
 
 def _load_segmenter(cfg: EgoFlowConfig):
