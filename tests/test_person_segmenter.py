@@ -155,8 +155,11 @@ def test_egoflow_with_the_segmenter_reads_a_walker_coming_down_the_corridor(hosp
     with pytest.raises(ConfigError, match="is not the one this config was made with"):
         make_encoder("egoflow", site="hospital", mask="segmenter", segmenter=str(copy),
                      segmenter_sha256="0" * 64)
-    with pytest.raises(ConfigError, match="office/person_segmenter.pt does not exist"):
-        make_encoder("egoflow", site="office", mask="segmenter")
+    # a site without a segmenter: the office's files less its segmenter and models
+    bare = tmp_path / "bare_office"
+    shutil.copytree(maps_dir() / "office", bare, ignore=shutil.ignore_patterns("*.pt"))
+    with pytest.raises(ConfigError, match="bare_office/person_segmenter.pt does not exist"):
+        make_encoder("egoflow", site=str(bare), mask="segmenter")
 
 
 def test_egoflow_without_the_segmenter_keeps_its_config_and_cache_key():
@@ -199,3 +202,28 @@ def test_blob_weights_by_hand():
     assert np.all(w[1:3, 1:3] == 2.0) and w.sum() == 64 + 4
     empty, w0 = _blob_weights(np.zeros((4, 4), bool), 8.0)
     assert empty.shape == (0, 2) and np.all(w0 == 1.0)
+
+
+def test_office_segmenter_finds_walkers_across_the_room():
+    """The office's shipped segmenter on walkers rendered for the test, 3, 6 and 9 m ahead
+    of a still robot looking east along the main room: most of each one's pixels."""
+    from egomod.maps import Site
+    from egomod.sim.render import Renderer
+
+    seg = PersonSegmenter.load(maps_dir() / "office" / SEGMENTER_FILE)
+    enc = make_encoder("egoflow", site="office")
+    renderer = Renderer.from_geometry(Site.load("office").geometry, enc.camera)
+    pose = pose_from_xy_yaw(1.0, 6.0, 0.0)
+
+    def walkers(t):
+        return np.array([[4.0, 5.0 + 1.2 * t], [7.0, 6.8], [10.0 - 1.2 * t, 5.5]])
+
+    ids = np.array([3, 4, 5])
+    clip = np.stack([renderer.render(pose, walkers(0.25 * f), ids) for f in range(8)])
+    mask = seg.segment(clip)[1:7]
+    truth = np.stack([renderer.walker_mask(pose, walkers(0.25 * f), ids) for f in range(1, 7)])
+    assert (mask & truth).sum() / (mask | truth).sum() > 0.7
+    for k in range(3):
+        own = np.stack([renderer.walker_mask(pose, walkers(0.25 * f)[k:k + 1], ids[k:k + 1])
+                        for f in range(1, 7)])
+        assert own.any() and (mask & own).sum() >= 0.6 * own.sum(), k
