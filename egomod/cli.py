@@ -291,6 +291,17 @@ def _config_file(cls, path, what: str) -> dict:
     return dict(raw)
 
 
+def _set_torch_threads(threads: int | None) -> None:
+    """``--threads``: torch's CPU threads, where given (>= 1)."""
+    if threads is None:
+        return
+    if threads < 1:
+        raise InvalidArgumentError(f"--threads must be >= 1, got {threads}")
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 def _cmd_train(args) -> int:
     from egomod.train import TrainConfig, train
 
@@ -314,12 +325,7 @@ def _cmd_train(args) -> int:
         raise InvalidArgumentError("--encoder vjepa2 needs --encoder-model-dir DIR (a local "
                                    "V-JEPA 2 checkpoint folder; nothing is downloaded)")
     config = TrainConfig.from_dict(cfg)
-    if args.threads is not None:
-        import torch
-
-        if args.threads < 1:
-            raise InvalidArgumentError(f"--threads must be >= 1, got {args.threads}")
-        torch.set_num_threads(args.threads)
+    _set_torch_threads(args.threads)
     row = train(args.data, args.out, config, resume=args.resume, force=args.force,
                 ddp=args.ddp)
     if not args.ddp or int(__import__("os").environ.get("RANK", "0")) == 0:
@@ -334,12 +340,7 @@ def _cmd_train_segmenter(args) -> int:
 
     if args.out.exists() and not args.force:
         raise ConfigError(f"{args.out} exists; pass --force to overwrite it")
-    if args.threads is not None:
-        if args.threads < 1:
-            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
-        import torch
-
-        torch.set_num_threads(args.threads)
+    _set_torch_threads(args.threads)
     seg = train_person_segmenter(args.data, train_scenes=args.train_scenes,
                                  train_offset=args.train_offset, val_scenes=args.val_scenes,
                                  steps=args.steps, seed=args.seed, workers=args.workers)

@@ -1,9 +1,11 @@
-"""Small file helpers shared by every writer: atomic writes, output-folder locks, git SHA."""
+"""Small file helpers shared by every writer: atomic writes, output-folder locks, git SHA,
+file hashes."""
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import os
 import re
 import tempfile
@@ -227,6 +229,16 @@ def exclusive_lock(folder: str | os.PathLike, *, what: str = "a writer") -> Iter
         if created:
             with contextlib.suppress(OSError):
                 folder.rmdir()  # only if the body left it empty
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes, read in 1 MiB blocks (a dataset's shards and scene
+    files in its manifest; a person segmenter in an encoder's config)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def git_sha(start: str | os.PathLike | None = None) -> str | None:

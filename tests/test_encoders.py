@@ -218,7 +218,7 @@ def _counting(monkeypatch, enc):
 
 def _rewrite_shard(path, scene):
     """Change a shard's frames and record its new SHA-256 in the manifest (a regeneration)."""
-    from egomod.sim.dataset import _sha256
+    from egomod.io import file_sha256
 
     shard = path / f"shard_{scene}.npz"
     with np.load(shard) as z:
@@ -227,7 +227,7 @@ def _rewrite_shard(path, scene):
     with atomic_write(shard) as fh:
         np.savez_compressed(fh, **arrays)
     man = json.loads((path / "manifest.json").read_text())
-    man["shards"][scene]["sha256"] = _sha256(shard)
+    man["shards"][scene]["sha256"] = file_sha256(shard)
     (path / "manifest.json").write_text(json.dumps(man))
 
 

@@ -14,10 +14,10 @@ from egomod.encoders.person_segmenter import (
     SEGMENTER_FILE,
     PersonSegmenter,
     SegmenterNet,
-    file_sha256,
     train_person_segmenter,
 )
 from egomod.errors import ConfigError, InvalidArgumentError
+from egomod.io import file_sha256
 from egomod.paths import maps_dir
 from egomod.sim.camera import pose_from_xy_yaw
 

@@ -767,7 +767,8 @@ def _load_segmenter(cfg: EgoFlowConfig):
     tokens would read these ones wrongly)."""
     from pathlib import Path
 
-    from egomod.encoders.person_segmenter import SEGMENTER_FILE, PersonSegmenter, file_sha256
+    from egomod.encoders.person_segmenter import SEGMENTER_FILE, PersonSegmenter
+    from egomod.io import file_sha256
     from egomod.maps import Site
 
     path = (Site.load(cfg.site).directory / SEGMENTER_FILE if cfg.segmenter == "site"

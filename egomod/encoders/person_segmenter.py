@@ -25,7 +25,7 @@ train on the CPU in minutes from the simulator's own labels:
 
 from __future__ import annotations
 
-import hashlib
+import io
 import math
 import os
 import time
@@ -40,6 +40,7 @@ import torch
 from torch import nn
 
 from egomod.errors import ConfigError, InvalidArgumentError
+from egomod.io import atomic_write
 
 SEGMENTER_FORMAT = 1
 """Version of the file :meth:`PersonSegmenter.save` writes."""
@@ -138,10 +139,11 @@ class PersonSegmenter:
         """Write the segmenter to ``path`` atomically (temp file + rename)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
+        buf = io.BytesIO()
         torch.save({"format": SEGMENTER_FORMAT, "widths": list(self.widths),
-                    "state_dict": self.net.state_dict(), "meta": self.meta}, tmp)
-        os.replace(tmp, path)
+                    "state_dict": self.net.state_dict(), "meta": self.meta}, buf)
+        with atomic_write(path) as fh:
+            fh.write(buf.getbuffer())
         return path
 
     @classmethod
@@ -160,15 +162,6 @@ class PersonSegmenter:
         except Exception as exc:  # any unreadable file is the same error for the user
             raise ConfigError(f"{path} is not a person segmenter file: {exc}") from None
         return cls(net, d["widths"], d.get("meta"))
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of a file's bytes (what identifies a segmenter in an encoder's config)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 # ---------------------------------------------------------------------- training

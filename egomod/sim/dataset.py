@@ -45,7 +45,6 @@ near-copies of training samples.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import os
@@ -62,7 +61,7 @@ import numpy as np
 
 from egomod.config import from_mapping, load_yaml_mapping
 from egomod.errors import ConfigError, DatasetError
-from egomod.io import atomic_write, exclusive_lock, git_sha
+from egomod.io import atomic_write, exclusive_lock, file_sha256, git_sha
 from egomod.mod import DEFAULT_BINS, MapOfDynamics
 
 MANIFEST = "manifest.json"
@@ -213,14 +212,6 @@ class DatasetConfig:
 
 
 # ---------------------------------------------------------------------- helpers
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def positions_at(tracks: np.ndarray, record_dt: float, t: float) -> tuple[np.ndarray, np.ndarray]:
     """Agent ids and positions at time ``t`` [s], linearly interpolated between records.
 
@@ -619,7 +610,8 @@ def _generate(config: DatasetConfig, out: Path, site, digest: str, *, workers: i
     files = {}
     for name in scenes:  # the file's name only: no path of this machine in the manifest
         text = paths[name].read_text(encoding="utf-8")
-        files[name] = {"file": paths[name].name, "sha256": _sha256(paths[name]), "yaml": text}
+        files[name] = {"file": paths[name].name, "sha256": file_sha256(paths[name]),
+                       "yaml": text}
     if manifest is not None:
         for name in scenes:
             old = manifest.get("scene_files", {}).get(name, {}).get("sha256")
@@ -650,7 +642,7 @@ def _generate(config: DatasetConfig, out: Path, site, digest: str, *, workers: i
     # Verify the shards a previous run finished; regenerate any that are missing or corrupt.
     for name, entry in list(manifest["shards"].items()):
         path = out / entry["file"]
-        if not path.is_file() or _sha256(path) != entry["sha256"]:
+        if not path.is_file() or file_sha256(path) != entry["sha256"]:
             del manifest["shards"][name]
     todo = [(scenes.index(s), s) for s in scenes if s not in manifest["shards"]]
     t_start = time.perf_counter()
@@ -662,7 +654,7 @@ def _generate(config: DatasetConfig, out: Path, site, digest: str, *, workers: i
         manifest["shards"][scene_name] = {
             "file": path.name,
             "samples": int(len(arrays["poses"])),
-            "sha256": _sha256(path),
+            "sha256": file_sha256(path),
             "seconds": round(seconds, 2),
         }
         _write_manifest(out, manifest)
