@@ -625,9 +625,17 @@ def test_egoflow_depth_mask_is_the_people_a_depth_camera_sees():
     tok = enc.encode_inputs({"frames": clip[None], "frame_poses": poses[None],
                              "depth": depth[None]})[0]
     det = enc.flow_detections(clip, poses, depth)
-    assert len(det) >= 4
+    assert len(det) == 8  # found in every frame, the first and last too (edge_frames)
     assert np.all(np.sin(det[:, 2]) < -0.95)  # south, toward the robot
     assert np.all(np.abs(det[:, 0] - 6.0) < 0.3)
+    assert np.all(np.abs(det[:, 3] - 1.2) < 0.05)  # its speed, over the 1.75 s of the clip
+    assert np.abs(det[:, 1] - walker[:, 1]).max() < 0.2  # its front: a body radius nearer
+    inner = make_encoder("egoflow", site="office", mask="depth", readout="tracks",
+                         head_range=True, edge_frames=False)
+    assert list(inner.read_frames(8)) == list(range(1, 7)) == list(
+        make_encoder("egoflow", site="office").read_frames(8))  # the residual test's
+    six = inner.flow_detections(clip, poses, depth)
+    assert np.allclose(six[:, :2], det[1:7, :2])  # the same floor points, the ends left out
     ch = {n: i for i, (n, _) in enumerate(EGOFLOW_CHANNELS)}
     assert tok[:, ch["sum_sin"]].sum() < -3.0
     with pytest.raises(InvalidArgumentError, match="missing \\['depth'\\]"):
@@ -690,7 +698,8 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
     assert pred.encoder.config["mask"] == "depth"
     # the checkpoint knows which egoflow made its tokens; an older version's is read as that
     # version read clips (the keys it lacked at their old values), a newer one is refused
-    assert pred.checkpoint["encoder_version"] == pred.encoder.version == 4
+    assert pred.checkpoint["encoder_version"] == pred.encoder.version == 5
+    assert pred.encoder.config["edge_frames"] is True
     old = tmp_path / "old.pt"
 
     def written_by(version, lacking=()):
@@ -703,15 +712,19 @@ def test_a_model_on_depth_egoflow_predicts_from_a_clip_with_its_depth_images(tmp
         torch.save(ckpt, old)
         return Predictor.from_checkpoint(old).encoder.config
 
+    version_5_keys = ("edge_frames",)
+    cfg = written_by(4, version_5_keys)
+    assert cfg["edge_frames"] is False and cfg["current_foot"] is True
     version_4_keys = ("current_foot", "shifted_opening")
-    cfg = written_by(3, version_4_keys)
+    cfg = written_by(3, version_4_keys + version_5_keys)
     assert cfg["current_foot"] is False and cfg["shifted_opening"] is True
     assert cfg["check_visibility"] is True and cfg["check_foot"] is True
-    with pytest.raises(CheckpointError, match="trained on egoflow version 5 tokens, but this "
-                                              "egomod's egoflow is version 4 and cannot"):
-        written_by(5)
+    assert cfg["edge_frames"] is False
+    with pytest.raises(CheckpointError, match="trained on egoflow version 6 tokens, but this "
+                                              "egomod's egoflow is version 5 and cannot"):
+        written_by(6)
     # one written before the version was recorded reads clips as version 2 did
-    cfg = written_by(None, version_4_keys + ("check_visibility", "check_foot"))
+    cfg = written_by(None, version_4_keys + version_5_keys + ("check_visibility", "check_foot"))
     assert cfg["check_visibility"] is False and cfg["check_foot"] is False
     assert cfg["current_foot"] is False and cfg["shifted_opening"] is True
     scene = Dataset(data).splits["test"][0]

@@ -14,6 +14,7 @@ from egomod.encoders.person_segmenter import (
     SEGMENTER_FILE,
     PersonSegmenter,
     SegmenterNet,
+    neighbours,
     train_person_segmenter,
 )
 from egomod.errors import ConfigError, InvalidArgumentError
@@ -69,13 +70,30 @@ def test_net_shapes_and_input_checks():
     clips = np.zeros((2, 8, 32, 48, 3), np.uint8)
     assert seg.logits(clips, 1).shape == (2, 32, 48)
     assert seg.segment(clips[0]).shape == (8, 32, 48)
-    assert not seg.segment(clips[0])[[0, 7]].any()  # no neighbour on one side
-    with pytest.raises(InvalidArgumentError, match="frame 0 has no neighbour"):
-        seg.logits(clips, 0)
+    assert seg.logits(clips, 0).shape == seg.logits(clips, 7).shape == (2, 32, 48)
+    with pytest.raises(InvalidArgumentError, match="frame 8 is not in a 8-frame clip"):
+        seg.logits(clips, 8)
+    with pytest.raises(InvalidArgumentError, match="needs >= 2 frames"):
+        seg.logits(clips[:, :1], 0)
     with pytest.raises(InvalidArgumentError, match="multiple of 4"):
         seg.logits(np.zeros((1, 8, 30, 48, 3), np.uint8), 1)
     with pytest.raises(InvalidArgumentError, match="uint8"):
         seg.logits(clips.astype(np.float32), 1)
+
+
+def test_the_clips_ends_read_their_one_neighbour_twice():
+    """Frame f reads f − 1, f, f + 1; the first and last frames mirror their missing
+    neighbour, so a frame at the end of a clip is segmented as it would be between two copies
+    of its neighbour."""
+    assert neighbours(0, 8) == [1, 0, 1]
+    assert neighbours(3, 8) == [2, 3, 4]
+    assert neighbours(7, 8) == [6, 7, 6]
+    assert neighbours(1, 2) == [0, 1, 0]
+    seg = PersonSegmenter(SegmenterNet((4, 8, 8)), (4, 8, 8))
+    clip = np.random.default_rng(1).integers(0, 256, (1, 8, 32, 32, 3), dtype=np.uint8)
+    mirrored = clip[:, [1, 0, 1]]  # frame 1 of this 3-frame clip is frame 0 of the clip
+    assert np.array_equal(seg.logits(clip, 0), seg.logits(mirrored, 1))
+    assert not np.array_equal(seg.logits(clip, 0), seg.logits(clip, 1))
 
 
 def test_training_saves_a_segmenter_that_loads_to_the_same_masks(tiny_dataset, tmp_path):
@@ -86,6 +104,7 @@ def test_training_saves_a_segmenter_that_loads_to_the_same_masks(tiny_dataset, t
 
     assert seg.meta["train_scenes"] == Dataset(tiny_dataset).splits["train"]
     assert len(seg.meta["train_scenes"]) == 1 and seg.meta["steps"] == 80
+    assert seg.meta["edge_frames"] is True  # egoflow reads its first and last frames
     assert seg.meta["final_loss"] < 0.75 * seg.meta["first_loss"]  # it learns (1.17 → 0.62 here)
     path = seg.save(tmp_path / "seg.pt")
     again = PersonSegmenter.load(path)
@@ -165,8 +184,10 @@ def test_egoflow_with_the_segmenter_reads_a_walker_coming_down_the_corridor(hosp
 def test_egoflow_without_the_segmenter_keeps_its_config_and_cache_key():
     enc = make_encoder("egoflow", site="hospital")
     assert "segmenter" not in enc.config and "segmenter_sha256" not in enc.config
-    # the key it had before the segmenter existed (computed at git 8c9c330): caches stay valid
-    assert cache_key(enc) == "egoflow-6f9308227727"
+    assert "edge_frames" not in enc.config  # the residual test reads the inner frames only
+    # version 5's key (version 4's, before the segmenter existed: egoflow-6f9308227727); it
+    # changes only with the version or a key of the residual encoder's
+    assert cache_key(enc) == "egoflow-a0c42e78c32f"
 
 
 def test_train_segmenter_cli_refuses_bad_input_in_one_line(tiny_dataset, tmp_path, capsys):

@@ -23,7 +23,8 @@ in its images. This encoder
    it sees is visible from that frame's pose (``check_visibility``): one the robot's motion
    uncovers, beside furniture or a wall corner, has nothing to be predicted from;
 3. back-projects the foot of every blob of such pixels onto the floor plane: a walker's
-   floor point in the world frame, per inner frame. A blob holds the walker and its ghosts;
+   floor point in the world frame, per inner frame (with the segmenter and depth masks, per
+   frame: ``edge_frames``, version 5). A blob holds the walker and its ghosts;
    its foot is the walker's at frame ``f`` (``current_foot``, version 4): of the lowest
    rows of its pixels that differ from frame ``f − 3`` and of those that differ from
    ``f + 3`` (each the lower of the walker's foot and one ghost's), the higher (version 3
@@ -99,6 +100,10 @@ before version 3 records no ``encoder_version`` and lacks these keys:
 VERSION_3_KEYS = {"current_foot": False, "shifted_opening": True}
 """The config keys that make this encoder read clips as version 3 did (with
 :data:`VERSION_2_CHECKS`, as version 2 did); a checkpoint of version 3 or before lacks them."""
+
+VERSION_4_KEYS = {"edge_frames": False}
+"""The config keys that make this encoder read clips as version 4 did; a checkpoint of
+version 4 or before lacks them."""
 
 HEAD_RANGE_AGREEMENT = 0.35
 """``head_range`` uses the head's range only where it is within this fraction of the foot's
@@ -194,15 +199,23 @@ class EgoFlowConfig:
     readout : {"pairs", "tracks"}
         How floor points become velocities. ``"pairs"``: each match between consecutive
         frames is one detection (0.25 s of walking). ``"tracks"``: matches chained over the
-        clip's inner frames (gate ``track_gate_m``); a chain of at least
-        ``min_track_points`` points gets one least-squares velocity, given to each of its
-        points. Better only on a clean mask (docs/encoders.md, "Mask or read-out?").
+        frames read (:meth:`EgoFlowEncoder.read_frames`; gate ``track_gate_m``); a chain of at
+        least ``min_track_points`` points gets one least-squares velocity, given to each of
+        its points. Better only on a clean mask (docs/encoders.md, "Mask or read-out?").
     head_range : bool
         Range a walker from its blob's top row as well as its foot: where the two ranges (the
         head taken ``person_height_m`` tall) agree within 35 %, their mean, else the foot's.
         Halves the noise of far floor points when the blob is the whole body.
     person_height_m : float
         The height assumed of a person for ``head_range`` [m].
+    edge_frames : bool
+        With ``mask="segmenter"`` or ``"depth"``: find the walkers in the clip's first and
+        last frames as well as in its inner ones (all 8 frames, 1.75 s, instead of 6,
+        1.25 s: a least-squares track velocity over them has 0.65× the noise; the
+        probe's walkers are those in view at all 8 frames). The residual test needs a frame
+        on both sides, so it reads the inner frames whatever this says. Off (version 4):
+        the inner frames with every mask. A segmenter file must have been trained on the
+        edge frames too (``egomod train-segmenter`` since version 5 of this encoder).
     track_gate_m : float
         Farthest [m] a chained floor point may be from the chain's last one.
     min_track_points : int
@@ -231,6 +244,7 @@ class EgoFlowConfig:
     person_height_m: float = 1.7
     track_gate_m: float = 1.2
     min_track_points: int = 3
+    edge_frames: bool = True
     segmenter: str = "site"
     segmenter_sha256: str = ""
 
@@ -251,7 +265,7 @@ class EgoFlowConfig:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
         for key in ("head_range", "check_visibility", "check_foot", "current_foot",
-                    "shifted_opening"):
+                    "shifted_opening", "edge_frames"):
             if not isinstance(getattr(self, key), bool):
                 raise ConfigError(f"egoflow config: {key} must be true or false, got "
                                   f"{getattr(self, key)!r}")
@@ -276,6 +290,8 @@ class EgoFlowConfig:
         d = asdict(self)
         if self.mask != "segmenter":  # no segmenter: the configs (and cache keys) of before
             del d["segmenter"], d["segmenter_sha256"]
+        if self.mask == "residual":  # reads the inner frames whatever edge_frames says
+            del d["edge_frames"]
         return d
 
 
@@ -288,7 +304,9 @@ class EgoFlowEncoder(VideoEncoder):
     #    check_foot)
     # 4: a blob's foot is the walker's at the frame, not its nearest ghost's (current_foot);
     #    the mask's opening no longer moves it a pixel down and right (shifted_opening)
-    version = 4
+    # 5: the segmenter and depth masks read the clip's first and last frames too
+    #    (edge_frames)
+    version = 5
     inputs = ("frames", "frame_poses")
     location_keys = ("segmenter",)
 
@@ -343,6 +361,8 @@ class EgoFlowEncoder(VideoEncoder):
             older.update(VERSION_2_CHECKS)
         if version < 4:
             older.update(VERSION_3_KEYS)
+        if version < 5:
+            older.update(VERSION_4_KEYS)
         return {**older, **config}
 
     def _encode_batch(self, clips: np.ndarray) -> np.ndarray:
@@ -571,12 +591,21 @@ class EgoFlowEncoder(VideoEncoder):
             return foot
         return centre[:2] + rel * (0.5 * (head + r_foot) / r_foot)
 
+    def read_frames(self, frames: int) -> range:
+        """The frames of a ``frames``-frame clip the walkers are found in: all of them with
+        ``edge_frames`` and a mask that reads one frame at a time (segmenter, depth), else
+        the inner ones (the residual test compares a frame with one on each side)."""
+        if self.cfg.edge_frames and self.cfg.mask in ("segmenter", "depth"):
+            return range(frames)
+        return range(1, frames - 1)
+
     def flow_detections(self, clip: np.ndarray, frame_poses: np.ndarray,
                         depth: np.ndarray | None = None) -> np.ndarray:
         """World-frame detections from the clip's ego-motion-compensated frames: rows
         ``(x, y, α, speed)``.
 
-        The walkers' floor points of every inner frame (:meth:`foot_points`), matched between
+        The walkers' floor points of every frame read (:meth:`read_frames`, :meth:`foot_points`),
+        matched between
         consecutive frames by nearest neighbour (one-to-one, gate ``max_speed`` × the frame
         interval: the paper's trivial association), give one detection per match at the
         later point: heading α [rad] and speed [m/s] of the displacement
@@ -586,7 +615,8 @@ class EgoFlowEncoder(VideoEncoder):
         from egomod.sim.detections import associate_nearest
 
         dt = self.cfg.clip_duration_s / self.frames
-        feet = [self.foot_points(clip, frame_poses, f, depth) for f in range(1, len(clip) - 1)]
+        feet = [self.foot_points(clip, frame_poses, f, depth)
+                for f in self.read_frames(len(clip))]
         if self.cfg.readout == "tracks":
             return self._track_detections(feet, dt)
         rows = []
@@ -774,6 +804,10 @@ def _load_segmenter(cfg: EgoFlowConfig):
     path = (Site.load(cfg.site).directory / SEGMENTER_FILE if cfg.segmenter == "site"
             else Path(cfg.segmenter))
     seg = PersonSegmenter.load(path)
+    if cfg.edge_frames and not seg.meta.get("edge_frames", False):
+        raise ConfigError(f"egoflow: the person segmenter {path} was trained on the clips' "
+                          f"inner frames only: train it again (egomod train-segmenter) or "
+                          f"set edge_frames: false")
     sha = file_sha256(path)
     if cfg.segmenter_sha256 and cfg.segmenter_sha256 != sha:
         raise ConfigError(f"egoflow: the person segmenter {path} (sha256 {sha[:12]}…) is not "

@@ -79,10 +79,20 @@ class SegmenterNet(nn.Module):
         return self.out(y1)[:, 0]
 
 
+def neighbours(f: int, frames: int) -> list[int]:
+    """The frames the segmenter reads for frame ``f`` of a clip of ``frames``: ``f − 1, f,
+    f + 1``, the missing one mirrored at the clip's ends (``1, 0, 1`` for the first frame,
+    ``T − 2, T − 1, T − 2`` for the last), so that every frame has a mask."""
+    before = f - 1 if f > 0 else f + 1
+    after = f + 1 if f < frames - 1 else f - 1
+    return [before, f, after]
+
+
 def net_inputs(clips: np.ndarray, f: int):
-    """``(B, T, H, W, 3)`` uint8 clips → ``(B, 9, H, W)`` float32 tensor of frames ``f − 1,
-    f, f + 1``, scaled to [−0.5, 0.5]."""
-    x = torch.from_numpy(np.ascontiguousarray(clips[:, f - 1:f + 2])).float().div_(255.0)
+    """``(B, T, H, W, 3)`` uint8 clips → ``(B, 9, H, W)`` float32 tensor of frames
+    :func:`neighbours` of ``f``, scaled to [−0.5, 0.5]."""
+    x = torch.from_numpy(np.ascontiguousarray(clips[:, neighbours(f, clips.shape[1])])
+                         ).float().div_(255.0)
     b, t, h, w, c = x.shape
     return x.permute(0, 1, 4, 2, 3).reshape(b, t * c, h, w) - 0.5
 
@@ -106,15 +116,19 @@ class PersonSegmenter:
         self.meta = dict(meta or {})
 
     def logits(self, clips: np.ndarray, f: int) -> np.ndarray:
-        """``(B, H, W)`` float32 person logits of frame ``f`` (1 ≤ f ≤ T − 2) of ``clips``
-        ``(B, T, H, W, 3)`` uint8."""
+        """``(B, H, W)`` float32 person logits of frame ``f`` (0 ≤ f ≤ T − 1; the first and
+        last read their one neighbour twice, :func:`neighbours`) of ``clips`` ``(B, T, H, W,
+        3)`` uint8, T ≥ 2."""
         clips = np.asarray(clips)
         if clips.ndim != 5 or clips.shape[-1] != 3 or clips.dtype != np.uint8:
             raise InvalidArgumentError(f"person segmenter: clips must be (B, T, H, W, 3) uint8, "
                                        f"got {clips.shape} {clips.dtype}")
-        if not 1 <= f <= clips.shape[1] - 2:
-            raise InvalidArgumentError(f"person segmenter: frame {f} has no neighbour on both "
-                                       f"sides in a {clips.shape[1]}-frame clip")
+        if clips.shape[1] < 2:
+            raise InvalidArgumentError(f"person segmenter: a clip needs >= 2 frames, got "
+                                       f"{clips.shape[1]}")
+        if not 0 <= f <= clips.shape[1] - 1:
+            raise InvalidArgumentError(f"person segmenter: frame {f} is not in a "
+                                       f"{clips.shape[1]}-frame clip")
         if clips.shape[2] % 4 or clips.shape[3] % 4:
             raise InvalidArgumentError(f"person segmenter: frames must be a multiple of 4 px "
                                        f"high and wide, got {clips.shape[2]} x {clips.shape[3]}")
@@ -122,15 +136,14 @@ class PersonSegmenter:
             return self.net(net_inputs(clips, f)).numpy()
 
     def segment(self, clip: np.ndarray) -> np.ndarray:
-        """``(T, H, W)`` bool: the people's pixels in each inner frame of ``clip`` ``(T, H, W,
-        3)`` uint8 (logit > 0); the first and last frames, which lack a neighbour, are
-        False. (One frame per pass: batching the six inner frames measured no faster.)"""
+        """``(T, H, W)`` bool: the people's pixels in each frame of ``clip`` ``(T, H, W, 3)``
+        uint8 (logit > 0). (One frame per pass: batching the frames measured no faster.)"""
         clip = np.asarray(clip)
-        if clip.ndim != 4 or len(clip) < 3:
-            raise InvalidArgumentError(f"person segmenter: a clip must be (T >= 3, H, W, 3) "
+        if clip.ndim != 4 or len(clip) < 2:
+            raise InvalidArgumentError(f"person segmenter: a clip must be (T >= 2, H, W, 3) "
                                        f"uint8, got {clip.shape} {clip.dtype}")
         out = np.zeros(clip.shape[:3], dtype=bool)
-        for f in range(1, len(clip) - 1):
+        for f in range(len(clip)):
             out[f] = self.logits(clip[None], f)[0] > 0
         return out
 
@@ -215,9 +228,9 @@ def _blob_weights(mask: np.ndarray, small_blob_px: float) -> tuple[np.ndarray, n
 def pixel_counts(seg: PersonSegmenter, frames: np.ndarray, masks: np.ndarray
                  ) -> tuple[int, int, int]:
     """``(true positives, false positives, false negatives)``: pixels of ``seg``'s masks of
-    the inner frames of ``frames`` ``(n, T, H, W, 3)`` against ``masks`` ``(n, T, H, W)``."""
+    every frame of ``frames`` ``(n, T, H, W, 3)`` against ``masks`` ``(n, T, H, W)``."""
     tp = fp = fn = 0
-    for f in range(1, frames.shape[1] - 1):
+    for f in range(frames.shape[1]):
         p = seg.logits(frames, f) > 0
         t = masks[:, f]
         tp += int((p & t).sum())
@@ -339,7 +352,7 @@ def train_person_segmenter(
         xs, ys, ws = [], [], []
         for _ in range(batch):
             frames, masks = train[rng.integers(len(train))]
-            c, f = int(rng.integers(frames.shape[0])), int(rng.integers(1, n_frames - 1))
+            c, f = int(rng.integers(frames.shape[0])), int(rng.integers(n_frames))
             blobs, weight = _blob_weights(masks[c, f], small_blob_px)
             if len(blobs) and rng.random() < 0.6:
                 # around a random *person* (not pixel): far walkers are drawn as often as near
@@ -370,6 +383,7 @@ def train_person_segmenter(
         "train_scenes": scenes[:train_scenes], "val_scenes": scenes[train_scenes:],
         "steps": steps, "batch": batch, "crop": crop, "lr": lr, "pos_weight": pos_weight,
         "small_blob_px": small_blob_px,
+        "edge_frames": True,  # trained on every frame, the ends with a mirrored neighbour
         "seed": seed, "frame_px": [int(h), int(w)],
         "first_loss": float(np.mean(losses[:10])),  # means over 10 steps
         "final_loss": float(np.mean(losses[-10:])),
