@@ -181,6 +181,23 @@ def test_egoflow_with_the_segmenter_reads_a_walker_coming_down_the_corridor(hosp
         make_encoder("egoflow", site=str(bare), mask="segmenter")
 
 
+def test_egoflow_reads_every_frame_only_with_a_segmenter_trained_on_them(tmp_path):
+    """A segmenter file trained before the clip's ends were (no edge_frames record) is
+    refused by egoflow's default, with the two ways out named; with edge_frames off it reads
+    the inner frames as version 4 did."""
+    old = PersonSegmenter(SegmenterNet((4, 8, 8)), (4, 8, 8), {"steps": 1}).save(
+        tmp_path / "old.pt")
+    with pytest.raises(ConfigError, match="inner frames only: train it again .* or set "
+                                          "edge_frames: false"):
+        make_encoder("egoflow", site="hospital", mask="segmenter", segmenter=str(old))
+    inner = make_encoder("egoflow", site="hospital", mask="segmenter", segmenter=str(old),
+                         edge_frames=False)
+    assert list(inner.read_frames(8)) == list(range(1, 7))
+    shipped = make_encoder("egoflow", site="hospital", mask="segmenter")
+    assert list(shipped.read_frames(8)) == list(range(8))
+    assert cache_key(inner) != cache_key(shipped)
+
+
 def test_egoflow_without_the_segmenter_keeps_its_config_and_cache_key():
     enc = make_encoder("egoflow", site="hospital")
     assert "segmenter" not in enc.config and "segmenter_sha256" not in enc.config

@@ -9,9 +9,10 @@ train on the CPU in minutes from the simulator's own labels:
 
 * :class:`SegmenterNet`: a three-level U-Net (``widths`` channels per level) from three
   consecutive frames ``f − 1, f, f + 1`` (9 channels: the neighbours let it use motion as
-  well as appearance) to a person logit per pixel of frame ``f``;
+  well as appearance; at a clip's ends the missing one mirrored, :func:`neighbours`) to a
+  person logit per pixel of frame ``f``;
 * :class:`PersonSegmenter`: the trained net with the record of how it was trained; segments
-  a clip's inner frames, saves and loads itself (atomically; a file that is not one names
+  every frame of a clip, saves and loads itself (atomically; a file that is not one names
   itself in the error);
 * :func:`train_person_segmenter`: trains one on a dataset's training scenes. The labels are
   the renderer's own pixels of the people (:meth:`egomod.sim.render.Renderer.walker_mask`,
@@ -264,13 +265,15 @@ def train_person_segmenter(
 ) -> PersonSegmenter:
     """Train a :class:`PersonSegmenter` on ``train_scenes`` of a dataset's training scenes.
 
-    Each step draws ``batch`` random ``crop`` × ``crop`` windows of random inner frames (60 %
-    of them around a random person's centroid: people cover ~3 % of a frame) with random
-    left-right flips, and takes an Adam step (one-cycle schedule to ``lr``) on the pixels'
-    binary cross-entropy, people weighted ``pos_weight``, and the pixels of a blob of fewer
-    than ``small_blob_px`` pixels (a far walker) ``small_blob_px / area`` times as much on
-    top: every walker counts about the same, not every pixel. Scored afterwards on the first
-    ``val_scenes`` validation scenes (pixel precision, recall, IoU; in ``meta``).
+    Each step draws ``batch`` random ``crop`` × ``crop`` windows of random frames (a clip's
+    first and last too, their neighbour mirrored, so that ``egoflow`` can read them: meta
+    ``edge_frames``; 60 % of the windows around a random person's centroid: people cover ~3 %
+    of a frame) with random left-right flips, and takes an Adam step (one-cycle schedule to
+    ``lr``) on the pixels' binary cross-entropy, people weighted ``pos_weight``, and the pixels
+    of a blob of fewer than ``small_blob_px`` pixels (a far walker) ``small_blob_px / area``
+    times as much on top: every walker counts about the same, not every pixel. Scored
+    afterwards on every frame of the first ``val_scenes`` validation scenes (pixel
+    precision, recall, IoU; in ``meta``).
 
     Parameters
     ----------
