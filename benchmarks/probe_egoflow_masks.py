@@ -18,6 +18,11 @@ least-squares velocity per chain, far walkers ranged from their head as well as 
   motion test reaches (an ideal depth camera nearly gives it: the pixels nearer than the
   map's static depth); what a read-out scores on it bounds what a better mask can give.
 
+The residual tests compare a frame with ``f ∓ 3``, so their masks exist for the six inner
+frames of a clip. The oracle, like the segmenter and depth masks (``edge_frames``, egoflow
+version 5), masks every frame: its track read-out is also run over all eight frames (the row
+"oracle mask, tracks + head range, all frames").
+
 Each set of tokens is scored by the probe of ``benchmarks/probe_encoders.py``
 (:func:`egomod.probe.probe_tokens`: ridge to the world-frame velocity of the walkers in view,
 fitted on train scenes, penalty on val, sign accuracy on the test scenes). Prints the tables
@@ -44,11 +49,19 @@ READOUTS = {"pairs": {}, "tracks + head range": {"readout": "tracks", "head_rang
 """The read-outs run on every mask: the shipped one, and the track read-out with the head's
 range (``EgoFlowConfig.readout``, ``head_range``)."""
 
+EVERY_FRAME = "tracks + head range, all frames"
+"""The track read-out over all eight frames: run on the oracle mask only (the residual
+tests have no mask at a clip's first and last frames)."""
 
-def _given_mask_encoder(**config):
+SETS = [(m, r) for m in MASKS for r in READOUTS] + [("oracle", EVERY_FRAME)]
+"""The (mask, read-out) pairs scored."""
+
+
+def _given_mask_encoder(every_frame: bool = False, **config):
     """An ``egoflow`` encoder that reads its masks from ``masks`` (set per clip: per frame, what
     :meth:`EgoFlowEncoder.masks_of` gives: the ``(H, W)`` bool mask and the one-sided test's
-    two halves, or None) instead of computing its residual test."""
+    two halves, or None) instead of computing its residual test; with ``every_frame`` it
+    finds the walkers in all the clip's frames, else in the inner ones."""
     from egomod.encoders.egoflow import EgoFlowEncoder
 
     class GivenMaskEgoFlow(EgoFlowEncoder):
@@ -56,6 +69,9 @@ def _given_mask_encoder(**config):
 
         def masks_of(self, clip, frame_poses, f, depth=None):
             return self.masks[f]
+
+        def read_frames(self, frames):
+            return range(frames) if every_frame else range(1, frames - 1)
 
     return GivenMaskEgoFlow(**config)
 
@@ -74,22 +90,23 @@ def _scene(args):
     site_keys = {"site": cfg.site, "camera": dict(cfg.camera)}
     residual = {m: EgoFlowEncoder(residual_test=m, **site_keys) for m in ("both", "either")}
     readers = {r: _given_mask_encoder(**site_keys, **keys) for r, keys in READOUTS.items()}
+    readers[EVERY_FRAME] = _given_mask_encoder(True, **site_keys, **READOUTS["tracks + head range"])
     renderer = residual["both"]._renderer  # the site renderer, with the dataset's camera
     sh = ds.load_shard(scene, ["frames", "frame_poses", "t_end"])
     n, nf = cfg.clip_duration_s, cfg.clip_frames
-    tokens = {(m, r): [] for m in MASKS for r in READOUTS}
+    tokens = {k: [] for k in SETS}
     for clip, poses, t_end in zip(sh["frames"], sh["frame_poses"], sh["t_end"], strict=True):
         t_frames = t_end - n + n * (np.arange(nf) + 1) / nf
         masks = {m: [None] * nf for m in MASKS}
-        for f in range(1, nf - 1):  # the read-out looks at the inner frames only
-            for m, enc in residual.items():
-                masks[m][f] = enc.masks_of(clip, poses, f)
+        for f in range(nf):
+            if 1 <= f < nf - 1:  # the residual tests mask the inner frames only
+                for m, enc in residual.items():
+                    masks[m][f] = enc.masks_of(clip, poses, f)
             ids, xy = positions_at(crowd.data, crowd.record_dt, float(t_frames[f]))
             masks["oracle"][f] = renderer.walker_mask(poses[f], xy, ids), None
-        for m in MASKS:
-            for r, reader in readers.items():
-                reader.masks = masks[m]
-                tokens[m, r].append(reader.tokens_of(clip, poses))
+        for m, r in SETS:
+            readers[r].masks = masks[m]
+            tokens[m, r].append(readers[r].tokens_of(clip, poses))
     return scene, truth, {k: np.stack(v) for k, v in tokens.items()}
 
 
@@ -103,7 +120,7 @@ def main() -> int:
     split = ds.splits
     scenes = split["train"][:args.train_scenes] + split["val"] + split["test"]
     t0 = time.perf_counter()
-    sets = [(m, r) for m in MASKS for r in READOUTS]
+    sets = SETS
     truth, tokens = {}, {k: {} for k in sets}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for scene, tr, tok in pool.map(_scene, [(str(args.data), s) for s in scenes]):
@@ -124,7 +141,8 @@ def main() -> int:
     body = (f"Dataset `{args.data}` (site {ds.config.site}): `egoflow`'s two read-outs "
             f"(pairs = shipped; tracks + head range = `readout='tracks', head_range=True`) on "
             f"three masks (both = two-sided residual test, either = one-sided (shipped), "
-            f"oracle = the renderer's pixels of the people); probe fitted on "
+            f"oracle = the renderer's pixels of the people), the six inner frames of each clip, "
+            f"and the track read-out over all eight frames on the oracle mask; probe fitted on "
             f"{min(args.train_scenes, len(split['train']))} train scenes, penalty on "
             f"{len(split['val'])} val, scored on {len(split['test'])} test scenes; "
             f"{elapsed:.0f} s.\n\n"

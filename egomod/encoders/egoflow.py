@@ -604,13 +604,13 @@ class EgoFlowEncoder(VideoEncoder):
         """World-frame detections from the clip's ego-motion-compensated frames: rows
         ``(x, y, α, speed)``.
 
-        The walkers' floor points of every frame read (:meth:`read_frames`, :meth:`foot_points`),
-        matched between
-        consecutive frames by nearest neighbour (one-to-one, gate ``max_speed`` × the frame
-        interval: the paper's trivial association), give one detection per match at the
-        later point: heading α [rad] and speed [m/s] of the displacement
-        (``readout="pairs"``); with ``readout="tracks"`` the matches are chained over the
-        clip and each chain's points share its least-squares velocity.
+        The walkers' floor points of every frame read (:meth:`read_frames`,
+        :meth:`foot_points`), matched between consecutive frames by nearest neighbour
+        (one-to-one, gate ``max_speed`` × the frame interval: the paper's trivial
+        association), give one detection per match at the later point: heading α [rad] and
+        speed [m/s] of the displacement (``readout="pairs"``); with ``readout="tracks"`` the
+        matches are chained over the clip and each chain's points share its least-squares
+        velocity.
         """
         from egomod.sim.detections import associate_nearest
 

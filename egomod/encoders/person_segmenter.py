@@ -340,8 +340,8 @@ def train_person_segmenter(
         raise ConfigError(f"train_person_segmenter: crop {crop} px is larger than the "
                           f"{h} x {w} px frames")
     n_frames = train[0][0].shape[1]
-    if n_frames < 3:
-        raise ConfigError(f"{ds.path}: clips of {n_frames} frames have no inner frame")
+    if n_frames < 2:
+        raise ConfigError(f"{ds.path}: clips of {n_frames} frame have no neighbour frame")
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
