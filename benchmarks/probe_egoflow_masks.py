@@ -71,7 +71,8 @@ def _given_mask_encoder(every_frame: bool = False, **config):
             return self.masks[f]
 
         def read_frames(self, frames):
-            return range(frames) if every_frame else range(1, frames - 1)
+            # the residual masks exist for the encoder's inner frames; the oracle's for all
+            return range(frames) if every_frame else super().read_frames(frames)
 
     return GivenMaskEgoFlow(**config)
 
