@@ -14,6 +14,7 @@ from egomod.encoders.person_segmenter import (
     SEGMENTER_FILE,
     PersonSegmenter,
     SegmenterNet,
+    draw_window,
     neighbours,
     train_person_segmenter,
 )
@@ -240,6 +241,30 @@ def test_blob_weights_by_hand():
     assert np.all(w[1:3, 1:3] == 2.0) and w.sum() == 64 + 4
     empty, w0 = _blob_weights(np.zeros((4, 4), bool), 8.0)
     assert empty.shape == (0, 2) and np.all(w0 == 1.0)
+
+
+def test_training_windows_draw_every_frame_and_centre_on_people():
+    # one 2 x 2 px person per frame, at a random place; 3 clips of 8 frames of 40 x 40 px
+    rng = np.random.default_rng(3)
+    masks = np.zeros((3, 8, 40, 40), bool)
+    where = rng.integers(0, 39, size=(3, 8, 2))
+    for c in range(3):
+        for f in range(8):
+            i, j = where[c, f]
+            masks[c, f, i:i + 2, j:j + 2] = True
+    draw = np.random.default_rng(0)
+    frames, centred = np.zeros(8, int), 0
+    for _ in range(4000):
+        c, f, i0, j0, weight = draw_window(draw, masks, 16, 8.0)
+        assert 0 <= i0 <= 24 and 0 <= j0 <= 24 and weight.shape == (40, 40)
+        frames[f] += 1
+        ci, cj = where[c, f] + 1  # the blob's centroid, rounded
+        centred += (i0 <= ci < i0 + 16) and (j0 <= cj < j0 + 16)
+    # the clip's ends are drawn as often as its inner frames (egoflow reads them too)
+    assert frames.min() > 4000 / 8 * 0.8 and frames[[0, 7]].sum() > 4000 / 8 * 1.6
+    # 60 % of the windows hold a person by construction, the uniform rest ~16² / 40² of the
+    # time: ~0.66 in all, against ~0.16 for windows placed uniformly
+    assert 0.6 < centred / 4000 < 0.75
 
 
 def test_office_segmenter_finds_walkers_across_the_room():

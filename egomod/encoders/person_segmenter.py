@@ -226,6 +226,31 @@ def _blob_weights(mask: np.ndarray, small_blob_px: float) -> tuple[np.ndarray, n
     return rows_cols, weight
 
 
+def draw_window(rng: np.random.Generator, masks: np.ndarray, crop: int, small_blob_px: float
+                ) -> tuple[int, int, int, int, np.ndarray]:
+    """One training window of a scene: ``(clip, frame, row0, col0, weights)``.
+
+    The clip and the frame are uniform over all of ``masks`` ``(n, T, H, W)``, the clip's
+    first and last frames included (``egoflow`` reads them, their neighbour mirrored). With
+    probability 0.6, if the frame shows anyone, the ``crop`` × ``crop`` window is placed
+    around a random person's centroid (at least ``min(8, crop // 4)`` px inside it, where
+    the frame allows): people cover ~3 % of a frame, and a draw per *person*, not per pixel,
+    brings far walkers as often as near ones. Otherwise it is uniform over the frame.
+    ``weights`` is the frame's ``(H, W)`` pixel weights (:func:`_blob_weights`), uncropped.
+    """
+    n, t, h, w = masks.shape
+    margin = min(8, crop // 4)
+    c, f = int(rng.integers(n)), int(rng.integers(t))
+    blobs, weight = _blob_weights(masks[c, f], small_blob_px)
+    if len(blobs) and rng.random() < 0.6:
+        i, j = blobs[rng.integers(len(blobs))]
+        i0 = int(np.clip(i - rng.integers(margin, crop - margin), 0, h - crop))
+        j0 = int(np.clip(j - rng.integers(margin, crop - margin), 0, w - crop))
+    else:
+        i0, j0 = int(rng.integers(0, h - crop + 1)), int(rng.integers(0, w - crop + 1))
+    return c, f, i0, j0, weight
+
+
 def pixel_counts(seg: PersonSegmenter, frames: np.ndarray, masks: np.ndarray
                  ) -> tuple[int, int, int]:
     """``(true positives, false positives, false negatives)``: pixels of ``seg``'s masks of
@@ -348,22 +373,13 @@ def train_person_segmenter(
     net = SegmenterNet(widths)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps)
-    margin = min(8, crop // 4)
     losses = []
     bar = tqdm(range(steps), desc="segmenter", disable=not progress)
     for _ in bar:
         xs, ys, ws = [], [], []
         for _ in range(batch):
             frames, masks = train[rng.integers(len(train))]
-            c, f = int(rng.integers(frames.shape[0])), int(rng.integers(n_frames))
-            blobs, weight = _blob_weights(masks[c, f], small_blob_px)
-            if len(blobs) and rng.random() < 0.6:
-                # around a random *person* (not pixel): far walkers are drawn as often as near
-                i, j = blobs[rng.integers(len(blobs))]
-                i0 = int(np.clip(i - rng.integers(margin, crop - margin), 0, h - crop))
-                j0 = int(np.clip(j - rng.integers(margin, crop - margin), 0, w - crop))
-            else:
-                i0, j0 = int(rng.integers(0, h - crop + 1)), int(rng.integers(0, w - crop + 1))
+            c, f, i0, j0, weight = draw_window(rng, masks, crop, small_blob_px)
             xs.append(net_inputs(frames[c:c + 1, :, i0:i0 + crop, j0:j0 + crop], f))
             ys.append(torch.from_numpy(masks[c, f, i0:i0 + crop, j0:j0 + crop].copy())[None])
             ws.append(torch.from_numpy(weight[i0:i0 + crop, j0:j0 + crop].copy())[None])
