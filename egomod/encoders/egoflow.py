@@ -105,10 +105,6 @@ VERSION_4_KEYS = {"edge_frames": False}
 """The config keys that make this encoder read clips as version 4 did; a checkpoint of
 version 4 or before lacks them."""
 
-VERSION_5_KEYS = {"calibrated_mask": False}
-"""The config keys that make this encoder read clips as version 5 did; a checkpoint of
-version 5 or before lacks them."""
-
 HEAD_RANGE_AGREEMENT = 0.35
 """``head_range`` uses the head's range only where it is within this fraction of the foot's
 (a blob whose top is not a head, a fragment, gives a range far from its foot's)."""
@@ -220,11 +216,6 @@ class EgoFlowConfig:
         on both sides, so it reads the inner frames whatever this says. Off (version 4):
         the inner frames with every mask. A segmenter file must have been trained on the
         edge frames too (``egomod train-segmenter`` since version 5 of this encoder).
-    calibrated_mask : bool
-        With ``mask="segmenter"``: a pixel is a person's where the segmenter's logit exceeds
-        its calibrated threshold, ``log(pos_weight)`` of its training
-        (:attr:`~egomod.encoders.person_segmenter.PersonSegmenter.threshold`: the posterior
-        above 0.5), not 0. Off (version 5): logit > 0.
     track_gate_m : float
         Farthest [m] a chained floor point may be from the chain's last one.
     min_track_points : int
@@ -254,7 +245,6 @@ class EgoFlowConfig:
     track_gate_m: float = 1.2
     min_track_points: int = 3
     edge_frames: bool = True
-    calibrated_mask: bool = True
     segmenter: str = "site"
     segmenter_sha256: str = ""
 
@@ -275,7 +265,7 @@ class EgoFlowConfig:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
         for key in ("head_range", "check_visibility", "check_foot", "current_foot",
-                    "shifted_opening", "edge_frames", "calibrated_mask"):
+                    "shifted_opening", "edge_frames"):
             if not isinstance(getattr(self, key), bool):
                 raise ConfigError(f"egoflow config: {key} must be true or false, got "
                                   f"{getattr(self, key)!r}")
@@ -299,7 +289,7 @@ class EgoFlowConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         if self.mask != "segmenter":  # no segmenter: the configs (and cache keys) of before
-            del d["segmenter"], d["segmenter_sha256"], d["calibrated_mask"]
+            del d["segmenter"], d["segmenter_sha256"]
         if self.mask == "residual":  # reads the inner frames whatever edge_frames says
             del d["edge_frames"]
         return d
@@ -316,8 +306,7 @@ class EgoFlowEncoder(VideoEncoder):
     #    the mask's opening no longer moves it a pixel down and right (shifted_opening)
     # 5: the segmenter and depth masks read the clip's first and last frames too
     #    (edge_frames)
-    # 6: the segmenter's mask is cut at its calibrated logit, not 0 (calibrated_mask)
-    version = 6
+    version = 5
     inputs = ("frames", "frame_poses")
     location_keys = ("segmenter",)
 
@@ -374,8 +363,6 @@ class EgoFlowEncoder(VideoEncoder):
             older.update(VERSION_3_KEYS)
         if version < 5:
             older.update(VERSION_4_KEYS)
-        if version < 6:
-            older.update(VERSION_5_KEYS)
         return {**older, **config}
 
     def _encode_batch(self, clips: np.ndarray) -> np.ndarray:
@@ -442,8 +429,7 @@ class EgoFlowEncoder(VideoEncoder):
         and those that differ from ``f + gap`` (warped); None for the other masks. The
         halves tell a walker from its ghosts (``current_foot``)."""
         if self.cfg.mask == "segmenter":
-            cut = self._segmenter.threshold if self.cfg.calibrated_mask else 0.0
-            return self._segmenter.logits(np.asarray(clip)[None], f)[0] > cut, None
+            return self._segmenter.logits(np.asarray(clip)[None], f)[0] > 0, None
         if self.cfg.mask == "depth":
             d = self._static_depth(frame_poses[f])
             if depth is None:

@@ -136,14 +136,6 @@ class PersonSegmenter:
         with torch.no_grad():
             return self.net(net_inputs(clips, f)).numpy()
 
-    @property
-    def threshold(self) -> float:
-        """The calibrated decision logit, ``log(pos_weight)`` of its training: the people's
-        pixels weighed ``pos_weight`` times the background's in the loss, so the net's logit
-        is the posterior log-odds plus ``log(pos_weight)`` (0 for a file that records no
-        ``pos_weight``)."""
-        return math.log(float(self.meta.get("pos_weight", 1.0)))
-
     def segment(self, clip: np.ndarray) -> np.ndarray:
         """``(T, H, W)`` bool: the people's pixels in each frame of ``clip`` ``(T, H, W, 3)``
         uint8 (logit > 0). (One frame per pass: batching the frames measured no faster.)"""
