@@ -80,9 +80,6 @@ RESIDUAL_TESTS = ("either", "both")
 READOUTS = ("pairs", "tracks")
 """Values of :attr:`EgoFlowConfig.readout`."""
 
-TRACK_FITS = ("least_squares", "theil_sen")
-"""Values of :attr:`EgoFlowConfig.track_fit`."""
-
 MASKS = ("residual", "depth", "segmenter")
 """Values of :attr:`EgoFlowConfig.mask`."""
 
@@ -205,10 +202,6 @@ class EgoFlowConfig:
         frames read (:meth:`EgoFlowEncoder.read_frames`; gate ``track_gate_m``); a chain of at
         least ``min_track_points`` points gets one least-squares velocity, given to each of
         its points. Better only on a clean mask (docs/encoders.md, "Mask or read-out?").
-    track_fit : {"least_squares", "theil_sen"}
-        How a chain's velocity is fitted: least squares, or Theil–Sen (per axis the median of
-        the slopes between every two of its points: a floor point a row off, 1.5 m at 10 m,
-        moves it little).
     head_range : bool
         Range a walker from its blob's top row as well as its foot: where the two ranges (the
         head taken ``person_height_m`` tall) agree within 35 %, their mean, else the foot's.
@@ -247,7 +240,6 @@ class EgoFlowConfig:
     mask: str = "residual"
     depth_margin_m: float = 0.1
     readout: str = "pairs"
-    track_fit: str = "least_squares"
     head_range: bool = False
     person_height_m: float = 1.7
     track_gate_m: float = 1.2
@@ -268,7 +260,7 @@ class EgoFlowConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
         for key, allowed in (("residual_test", RESIDUAL_TESTS), ("mask", MASKS),
-                             ("readout", READOUTS), ("track_fit", TRACK_FITS)):
+                             ("readout", READOUTS)):
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
@@ -300,8 +292,6 @@ class EgoFlowConfig:
             del d["segmenter"], d["segmenter_sha256"]
         if self.mask == "residual":  # reads the inner frames whatever edge_frames says
             del d["edge_frames"]
-        if self.track_fit == "least_squares":  # the fit of before: its cache keys
-            del d["track_fit"]
         return d
 
 
@@ -667,12 +657,8 @@ class EgoFlowEncoder(VideoEncoder):
                 continue
             t = np.array([f for f, _ in chain], dtype=np.float64) * dt
             p = np.array([q for _, q in chain])
-            if self.cfg.track_fit == "theil_sen":
-                i, j = np.triu_indices(len(t), 1)
-                v = np.median((p[j] - p[i]) / (t[j] - t[i])[:, None], axis=0)
-            else:
-                tc = t - t.mean()
-                v = tc @ (p - p.mean(axis=0)) / (tc @ tc)
+            tc = t - t.mean()
+            v = tc @ (p - p.mean(axis=0)) / (tc @ tc)
             speed = float(np.hypot(v[0], v[1]))
             if self.cfg.min_speed <= speed <= self.cfg.max_speed:
                 heading = math.atan2(v[1], v[0])
