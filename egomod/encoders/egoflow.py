@@ -80,9 +80,6 @@ RESIDUAL_TESTS = ("either", "both")
 READOUTS = ("pairs", "tracks")
 """Values of :attr:`EgoFlowConfig.readout`."""
 
-TRACK_WEIGHTS = ("none", "snr")
-"""Values of :attr:`EgoFlowConfig.track_weight`."""
-
 MASKS = ("residual", "depth", "segmenter")
 """Values of :attr:`EgoFlowConfig.mask`."""
 
@@ -243,7 +240,6 @@ class EgoFlowConfig:
     mask: str = "residual"
     depth_margin_m: float = 0.1
     readout: str = "pairs"
-    track_weight: str = "none"
     head_range: bool = False
     person_height_m: float = 1.7
     track_gate_m: float = 1.2
@@ -264,7 +260,7 @@ class EgoFlowConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"egoflow config: {key} must be > 0, got {v!r}")
         for key, allowed in (("residual_test", RESIDUAL_TESTS), ("mask", MASKS),
-                             ("readout", READOUTS), ("track_weight", TRACK_WEIGHTS)):
+                             ("readout", READOUTS)):
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"egoflow config: {key} must be one of {allowed}, got "
                                   f"{getattr(self, key)!r}")
@@ -296,8 +292,6 @@ class EgoFlowConfig:
             del d["segmenter"], d["segmenter_sha256"]
         if self.mask == "residual":  # reads the inner frames whatever edge_frames says
             del d["edge_frames"]
-        if self.track_weight == "none":  # the pooling of before: its cache keys
-            del d["track_weight"]
         return d
 
 
@@ -618,18 +612,13 @@ class EgoFlowEncoder(VideoEncoder):
         matches are chained over the clip and each chain's points share its least-squares
         velocity.
         """
-        return self._detections(clip, frame_poses, depth)[0]
-
-    def _detections(self, clip, frame_poses, depth=None):
-        """:meth:`flow_detections`' rows and a weight per row (1 but with
-        ``track_weight="snr"``)."""
         from egomod.sim.detections import associate_nearest
 
         dt = self.cfg.clip_duration_s / self.frames
         feet = [self.foot_points(clip, frame_poses, f, depth)
                 for f in self.read_frames(len(clip))]
         if self.cfg.readout == "tracks":
-            return self._track_chains(feet, dt)
+            return self._track_detections(feet, dt)
         rows = []
         for a, b in zip(feet, feet[1:], strict=False):
             ia, ib = associate_nearest(a, b, max_distance=self.cfg.max_speed * dt)
@@ -638,14 +627,9 @@ class EgoFlowEncoder(VideoEncoder):
                 speed = float(np.hypot(v[0], v[1]))
                 if self.cfg.min_speed <= speed <= self.cfg.max_speed:
                     rows.append((b[j, 0], b[j, 1], math.atan2(v[1], v[0]), speed))
-        rows = np.array(rows, dtype=np.float64).reshape(-1, 4)
-        return rows, np.ones(len(rows))
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
     def _track_detections(self, feet: list[np.ndarray], dt: float) -> np.ndarray:
-        """:meth:`_track_chains`' rows."""
-        return self._track_chains(feet, dt)[0]
-
-    def _track_chains(self, feet: list[np.ndarray], dt: float):
         """``readout="tracks"``: the floor points of consecutive frames chained by
         nearest-neighbour matches (gate ``track_gate_m``); each chain of at least
         ``min_track_points`` points gets the least-squares velocity of its points over time,
@@ -667,7 +651,7 @@ class EgoFlowEncoder(VideoEncoder):
                     chains.append([(f, feet[f][j])])
                     next_live.append(len(chains) - 1)
             live = next_live
-        rows, weights = [], []
+        rows = []
         for chain in chains:
             if len(chain) < self.cfg.min_track_points:
                 continue
@@ -679,31 +663,18 @@ class EgoFlowEncoder(VideoEncoder):
             if self.cfg.min_speed <= speed <= self.cfg.max_speed:
                 heading = math.atan2(v[1], v[0])
                 rows.extend((q[0], q[1], heading, speed) for q in p)
-                w = 1.0
-                if self.cfg.track_weight == "snr":
-                    # the velocity's variance per axis from the fit's residuals (n - 2
-                    # degrees of freedom); the weight |v|^2 / (|v|^2 + its variance summed
-                    # over the axes): a chain whose points scatter about its line counts less
-                    res = p - p.mean(axis=0) - tc[:, None] * v[None]
-                    var = float((res ** 2).sum()) / max(len(t) - 2, 1) / (tc @ tc)
-                    w = speed ** 2 / (speed ** 2 + var)
-                weights.extend([w] * len(p))
-        return (np.array(rows, dtype=np.float64).reshape(-1, 4),
-                np.array(weights, dtype=np.float64))
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
     def tokens_of(self, clip: np.ndarray, frame_poses: np.ndarray,
                   depth: np.ndarray | None = None) -> np.ndarray:
         """The ``(N, 16)`` tokens of one clip ``(T, H, W, 3)`` with its ``(T, 7)`` poses (and,
         for ``mask="depth"``, its ``(T, H, W)`` depth images)."""
-        det, wt = self._detections(clip, frame_poses, depth)
+        det = self.flow_detections(clip, frame_poses, depth)
         n = self.tokens
         out = np.zeros((n, self.dim), dtype=np.float32)
-        weighted = self.cfg.track_weight != "none"
-        pool = self.world.heading_pool(det[:, 0], det[:, 1], det[:, 2], bins=BINS,
-                                       weights=wt if weighted else None)
+        pool = self.world.heading_pool(det[:, 0], det[:, 1], det[:, 2], bins=BINS)
         total, c, s = pool["count"], pool["sum_cos"], pool["sum_sin"]
-        sp = np.bincount(pool["token"], (det[:, 3] * (wt if weighted else 1.0))[pool["keep"]],
-                         minlength=n)
+        sp = np.bincount(pool["token"], det[pool["keep"], 3], minlength=n)
         div = np.maximum(total, 1)
         out[:, :BINS] = np.log1p(pool["hist"])
         out[:, BINS] = np.log1p(total)

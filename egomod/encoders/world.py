@@ -95,8 +95,7 @@ class WorldTokens:
         out[inside] = self.cell_token[i[inside], j[inside]]
         return out
 
-    def heading_pool(self, x, y, alpha, *, bins: int = 8, weights=None
-                     ) -> dict[str, np.ndarray]:
+    def heading_pool(self, x, y, alpha, *, bins: int = 8) -> dict[str, np.ndarray]:
         """Pool world-frame headings onto the tokens (what both world encoders start from).
 
         Parameters
@@ -121,13 +120,11 @@ class WorldTokens:
         tok = self.token_of(x, y) if len(x) else np.zeros(0, np.int64)
         keep = tok >= 0
         tok, alpha = tok[keep], alpha[keep]
-        w = None if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)[keep]
         b = direction_bins(alpha, bins) if len(tok) else np.zeros(0, np.int64)
-        hist = np.bincount(tok * bins + b, w, minlength=n * bins).reshape(n, bins)
-        ww = 1.0 if w is None else w
+        hist = np.bincount(tok * bins + b, minlength=n * bins).reshape(n, bins)
         return {"hist": hist, "count": hist.sum(axis=1),
-                "sum_cos": np.bincount(tok, np.cos(alpha) * ww, minlength=n),
-                "sum_sin": np.bincount(tok, np.sin(alpha) * ww, minlength=n),
+                "sum_cos": np.bincount(tok, np.cos(alpha), minlength=n),
+                "sum_sin": np.bincount(tok, np.sin(alpha), minlength=n),
                 "token": tok, "keep": keep}
 
     def context(self, frame_poses: np.ndarray) -> np.ndarray:
