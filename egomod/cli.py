@@ -53,6 +53,17 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _widths(text: str) -> tuple[int, int, int]:
+    parts = text.split(",")
+    try:
+        vals = tuple(int(v) for v in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or min(vals) < 1:
+        raise argparse.ArgumentTypeError(f"expected three integers >= 1 as A,B,C, got {text!r}")
+    return vals
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="egomod", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
@@ -220,6 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="skip the first K training scenes (e.g. those a probe fits on)")
     ts.add_argument("--val-scenes", type=int, default=5, metavar="N")
     ts.add_argument("--steps", type=int, default=3000)
+    ts.add_argument("--widths", type=_widths, default=None, metavar="A,B,C",
+                    help="the U-Net's channels per level (default 12,24,32)")
     ts.add_argument("--seed", type=int, default=0)
     ts.add_argument("--workers", type=int, default=2,
                     help="processes simulating the crowds again for the labels")
@@ -343,7 +356,8 @@ def _cmd_train_segmenter(args) -> int:
     _set_torch_threads(args.threads)
     seg = train_person_segmenter(args.data, train_scenes=args.train_scenes,
                                  train_offset=args.train_offset, val_scenes=args.val_scenes,
-                                 steps=args.steps, seed=args.seed, workers=args.workers)
+                                 steps=args.steps, seed=args.seed, workers=args.workers,
+                                 **({} if args.widths is None else {"widths": args.widths}))
     seg.save(args.out)
     val = seg.meta.get("val")
     scores = (f"; validation pixels: precision {val['precision']:.3f}, recall "

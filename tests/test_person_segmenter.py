@@ -228,6 +228,33 @@ def test_cli_trains_and_writes_a_segmenter(tiny_dataset, tmp_path, capsys):
     assert f"wrote {out}" in capsys.readouterr().out
     assert PersonSegmenter.load(out).meta["steps"] == 3
     assert math.isfinite(PersonSegmenter.load(out).meta["final_loss"])
+    assert PersonSegmenter.load(out).widths == (12, 24, 32)  # the default
+
+
+def test_cli_trains_a_segmenter_of_given_widths(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "seg.pt"
+    assert main(["train-segmenter", "--data", str(tiny_dataset), "--out", str(out),
+                 "--train-scenes", "1", "--val-scenes", "0", "--steps", "2", "--workers",
+                 "1", "--widths", "4,8,12"]) == 0
+    seg = PersonSegmenter.load(out)
+    assert seg.widths == (4, 8, 12)
+    assert seg.net.e1[0].out_channels == 4 and seg.net.e3[2].out_channels == 12
+    capsys.readouterr()  # the training's progress bars
+    for bad in ("4,8", "4,8,0", "4,x,8"):
+        with pytest.raises(SystemExit) as exc:  # argparse's usage errors leave so
+            main(["train-segmenter", "--data", str(tiny_dataset), "--out",
+                  str(tmp_path / "b.pt"), "--widths", bad])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert f"{bad!r}" in err and err.count("\n") == 1
+    assert not (tmp_path / "b.pt").exists()
+
+
+@pytest.mark.parametrize("widths", [(8, 8), (8, 0, 8), (8, 8.5, 8), "888"])
+def test_train_person_segmenter_refuses_bad_widths(tiny_dataset, widths):
+    with pytest.raises(ConfigError, match="widths must be three integers"):
+        train_person_segmenter(tiny_dataset, train_scenes=1, val_scenes=0, steps=1,
+                               widths=widths, workers=1, progress=False)
 
 
 def test_blob_weights_by_hand():

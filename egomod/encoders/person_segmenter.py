@@ -312,6 +312,9 @@ def train_person_segmenter(
         How many of its validation scenes to score on (may be 0).
     steps, batch, crop
         Optimiser steps, windows per step, window side [px] (a multiple of 4).
+    widths
+        The U-Net's channels per level, three integers >= 1 (default
+        :data:`DEFAULT_WIDTHS`; the file records them).
     seed
         Seeds the window draws and torch's initialisation.
     workers
@@ -341,6 +344,11 @@ def train_person_segmenter(
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
                 math.isfinite(v) and v > 0):
             raise ConfigError(f"train_person_segmenter: {name} must be > 0, got {v!r}")
+    if (isinstance(widths, (str, bytes)) or not isinstance(widths, Sequence)
+            or len(widths) != 3 or any(isinstance(w, bool) or not isinstance(w, int) or w < 1
+                                       for w in widths)):
+        raise ConfigError("train_person_segmenter: widths must be three integers >= 1 (the "
+                          f"U-Net's channels per level), got {widths!r}")
     ds = Dataset(data)
     split = ds.splits
     if (len(split["train"]) < train_offset + train_scenes
