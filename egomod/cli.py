@@ -349,7 +349,7 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_train_segmenter(args) -> int:
-    from egomod.encoders.person_segmenter import train_person_segmenter
+    from egomod.encoders.person_segmenter import DEFAULT_WIDTHS, train_person_segmenter
 
     if args.out.exists() and not args.force:
         raise ConfigError(f"{args.out} exists; pass --force to overwrite it")
@@ -357,7 +357,7 @@ def _cmd_train_segmenter(args) -> int:
     seg = train_person_segmenter(args.data, train_scenes=args.train_scenes,
                                  train_offset=args.train_offset, val_scenes=args.val_scenes,
                                  steps=args.steps, seed=args.seed, workers=args.workers,
-                                 **({} if args.widths is None else {"widths": args.widths}))
+                                 widths=args.widths or DEFAULT_WIDTHS)
     seg.save(args.out)
     val = seg.meta.get("val")
     scores = (f"; validation pixels: precision {val['precision']:.3f}, recall "
